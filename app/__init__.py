@@ -1,0 +1,1 @@
+"""reflexgait app: command line and Viser web UI on top of reflexcore."""
