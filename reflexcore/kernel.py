@@ -1,0 +1,160 @@
+"""Compiled per-step work for a batch of simulations: reflex controller, muscles, joint limits, termination.
+
+One call per physics step does, for every running simulation, after MuJoCo advanced it to step k:
+activation and backward-Euler fibre update at k, sensory signals into the delay lines, the delayed
+reflex excitation for k, the actuator forces and joint-limit torques for the next MuJoCo step,
+the effort integral, fall and divergence checks, and (optionally) a decimated record.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .muscle import activation_step, fiber_step
+
+# Simulation status codes.
+RUNNING, DONE, FELL, DIVERGED = 0, 1, 2, 3
+STATUS_NAMES = {RUNNING: "running", DONE: "done", FELL: "fell", DIVERGED: "diverged"}
+
+# Divergence guards: a state beyond these is not a gait but a numerical blow-up.
+MAX_QVEL = 200.0   # rad/s or m/s
+MAX_ABS_X = 1e3    # m
+
+
+@njit(cache=True)
+def excite(params, histL, histF, slot_of, c_idx, kl_idx, kf_idx, tgt, src, dsteps, D, k, u_out):
+    """Reflex excitation u (18,) of one simulation at step k from its delay lines.
+
+    u_i = clip(c_i + sum_j kL_ij (L_j(t - d_i)/l_opt - 0.5) + kF_ij F_j(t - d_i)/F_max, 0, 1) per leg;
+    delays d_i are whole steps of the target muscle i; lines hold the last D steps.
+    """
+    n_leg = 9
+    for leg in range(2):
+        off = leg * n_leg
+        for t in range(n_leg):
+            u_out[off + t] = params[c_idx[t]]
+        for p in range(tgt.shape[0]):
+            t = tgt[p]
+            s = src[p]
+            slot = (k - dsteps[t]) % D
+            u_out[off + t] += params[kl_idx[p]] * (histL[slot, off + s] - 0.5) + params[kf_idx[p]] * histF[slot, off + s]
+        for t in range(n_leg):
+            x = u_out[off + t]
+            u_out[off + t] = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+
+
+@njit(cache=True)
+def limit_torques(qpos, qvel, lim_q, lim_v, lim_tab, qfrc):
+    """One-sided spring-damper torques (Nm) of the joint limits into qfrc (nv,)."""
+    for j in range(lim_q.shape[0]):
+        q = qpos[lim_q[j]]
+        qd = qvel[lim_v[j]]
+        lo, hi, k, b = lim_tab[j, 0], lim_tab[j, 1], lim_tab[j, 2], lim_tab[j, 3]
+        tau = 0.0
+        if q > hi:
+            tau = -k * (q - hi) - b * qd
+        elif q < lo:
+            tau = -k * (q - lo) - b * qd
+        qfrc[lim_v[j]] = tau
+
+
+@njit(cache=True)
+def step_kernel(first, status, kstep, t_sim, effort, dt, t_end, eff_t0, eff_t1, fall_h,
+                lmt, com, qpos, qvel, ctrl, qfrc, xipos, seg_ids, seg_x_end,
+                L, act, force, u, fmax, lopt, lslack, width,
+                params, histL, histF, c_idx, kl_idx, kf_idx, tgt, src, dsteps,
+                lim_q, lim_v, lim_tab,
+                rec_every, rec_i, rec_ix, rec_q, rec_qd, rec_com, rec_u, rec_a, rec_l, rec_f, rec_tend,
+                sens, grf_adr, rec_grf, root):
+    """Advance muscles/controller of every running simulation by one step (see module doc).
+
+    first=True: initialise at k=0 (no muscle integration; fills the delay lines with the initial signals).
+    Returns the number of simulations still running.
+    """
+    n = status.shape[0]
+    nm = L.shape[1]
+    D = histL.shape[1]
+    running = 0
+    for i in range(n):
+        if status[i] != RUNNING:
+            continue
+        if not first:
+            kstep[i] += 1
+            for m in range(nm):
+                act[i, m] = activation_step(act[i, m], u[i, m], dt)
+                Ln, vn, F = fiber_step(L[i, m], lmt[i, m], act[i, m], fmax[m], lopt[m], lslack[m], width[m], dt)
+                L[i, m] = Ln
+                force[i, m] = F
+        k = kstep[i]
+        t = k * dt
+        # termination checks on the state at step k
+        bad = False
+        for j in range(qvel.shape[1]):
+            if not (abs(qvel[i, j]) < MAX_QVEL):
+                bad = True
+        for j in range(qpos.shape[1]):
+            if not (abs(qpos[i, j]) < MAX_ABS_X):
+                bad = True
+        for m in range(nm):
+            if not (force[i, m] == force[i, m]) or not (L[i, m] == L[i, m]):
+                bad = True
+        if bad:
+            status[i] = DIVERGED
+            t_sim[i] = t
+            for b in range(seg_ids.shape[0]):
+                x = xipos[i, seg_ids[b], 0]
+                seg_x_end[i, b] = x if x == x else 0.0
+            continue
+        if com[i, root, 2] < fall_h:
+            status[i] = FELL
+            t_sim[i] = t
+            for b in range(seg_ids.shape[0]):
+                seg_x_end[i, b] = xipos[i, seg_ids[b], 0]
+            continue
+        # sensory signals at k into the delay lines
+        slot = k % D
+        for m in range(nm):
+            histL[i, slot, m] = L[i, m] / lopt[m]
+            histF[i, slot, m] = force[i, m] / fmax[m]
+        if first:
+            for s in range(D):
+                for m in range(nm):
+                    histL[i, s, m] = histL[i, slot, m]
+                    histF[i, s, m] = histF[i, slot, m]
+        excite(params[i], histL[i], histF[i], slot, c_idx, kl_idx, kf_idx, tgt, src, dsteps, D, k, u[i])
+        if t >= eff_t0 and t < eff_t1:
+            e = 0.0
+            for m in range(nm):
+                e += act[i, m] * act[i, m] * act[i, m]
+            effort[i] += e * dt
+        if rec_every > 0 and k % rec_every == 0:
+            r = rec_i[i]
+            if r < rec_q.shape[1]:
+                for j in range(rec_ix.shape[0]):
+                    rec_q[i, r, j] = qpos[i, rec_ix[j]]
+                    rec_qd[i, r, j] = qvel[i, rec_ix[j]]
+                rec_com[i, r, 0] = com[i, root, 0]
+                rec_com[i, r, 1] = com[i, root, 2]
+                for m in range(nm):
+                    rec_u[i, r, m] = u[i, m]
+                    rec_a[i, r, m] = act[i, m]
+                    rec_l[i, r, m] = L[i, m] / lopt[m]
+                    rec_f[i, r, m] = force[i, m] / fmax[m]
+                    rec_tend[i, r, m] = lmt[i, m]
+                for leg in range(2):
+                    # contact sensor (netforce, world frame) is the force on the floor: negate for the GRF
+                    rec_grf[i, r, leg, 0] = -sens[i, grf_adr[leg]]
+                    rec_grf[i, r, leg, 1] = -sens[i, grf_adr[leg] + 2]
+                rec_i[i] = r + 1
+        if t + 0.5 * dt >= t_end:
+            status[i] = DONE
+            t_sim[i] = t
+            for b in range(seg_ids.shape[0]):
+                seg_x_end[i, b] = xipos[i, seg_ids[b], 0]
+            continue
+        # actuator forces and limit torques for the next physics step
+        for m in range(nm):
+            ctrl[i, m] = -force[i, m]
+        limit_torques(qpos[i], qvel[i], lim_q, lim_v, lim_tab, qfrc[i])
+        running += 1
+    return running

@@ -1,0 +1,142 @@
+"""The H0918v3 MuJoCo model: loading, coordinate mapping, muscle parameters and joint limits."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import mujoco
+import numpy as np
+
+from .names import COORDS, MUSCLES
+from .paths import model_path
+
+BODY_WEIGHT_G = 9.80665  # m/s^2, OpenSim's gravity
+CONTACT_SPHERES = ("heel_r", "toe_r", "heel_l", "toe_l")
+SEGMENTS = ("pelvis", "femur_r", "tibia_r", "calcn_r", "femur_l", "tibia_l", "calcn_l", "torso")
+STANDING_DEPTH = 0.006  # m: penetration of the lowest contact sphere the initial state is corrected to
+
+
+@dataclass(frozen=True)
+class JointLimit:
+    """A one-sided spring-damper outside [lower, upper] (rad), as Hyfydy's joint_limit_stiffness."""
+
+    coord: str
+    lower: float      # rad
+    upper: float      # rad
+    stiffness: float  # Nm/rad
+    damping: float    # Nm s/rad, applied only while beyond the limit
+
+
+# V3 .hfd limits and stiffness; knee damping from the .hfd; hip/ankle damping is our stand-in.
+_LIMITS = {"hip_flexion": (-30, 120, 500.0, 5.0), "knee_angle": (-120, -5, 114.592, 2.86479),
+           "ankle_angle": (-60, 25, 500.0, 5.0)}
+JOINT_LIMITS: tuple[JointLimit, ...] = tuple(
+    JointLimit(f"{j}_{s}", np.deg2rad(lo), np.deg2rad(hi), k, b)
+    for s in ("r", "l") for j, (lo, hi, k, b) in _LIMITS.items()
+)
+
+
+@lru_cache(maxsize=None)
+def _spec_xml() -> str:
+    return model_path().read_text()
+
+
+def load_model(timestep: float | None = None) -> mujoco.MjModel:
+    """Compile models/h0918v3.xml; optionally override the time step (s)."""
+    model = mujoco.MjModel.from_xml_string(_spec_xml())
+    if timestep is not None:
+        if not (1e-5 <= timestep <= 0.01):
+            raise ValueError(f"timestep = {timestep} out of range [1e-05, 0.01] s")
+        model.opt.timestep = timestep
+    return model
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Index maps between the MJCF and reflexcore's arrays (COORDS, MUSCLES order)."""
+
+    qpos_adr: np.ndarray      # (9,) qpos address of each COORD
+    dof_adr: np.ndarray       # (9,) qvel address of each COORD
+    tendon_id: np.ndarray     # (18,) tendon of each muscle
+    actuator_id: np.ndarray   # (18,) actuator of each muscle
+    sphere_geom: np.ndarray   # (4,) contact sphere geoms
+    segment_body: np.ndarray  # (8,) body ids of SEGMENTS
+    root_body: int            # pelvis: its subtree COM is the whole-body COM
+    grf_adr: np.ndarray       # (2,) sensordata address of the right/left contact sensor (3 values each)
+    limit_dof: np.ndarray     # (6,) qvel address of each JOINT_LIMITS coord
+    limit_qpos: np.ndarray    # (6,) qpos address
+    limit_table: np.ndarray   # (6, 4) lower, upper, stiffness, damping
+    total_mass: float         # kg
+
+    @property
+    def body_weight(self) -> float:
+        return self.total_mass * BODY_WEIGHT_G
+
+
+def layout(model: mujoco.MjModel) -> Layout:
+    jid = [model.joint(c).id for c in COORDS]
+    lim_j = [model.joint(lim.coord).id for lim in JOINT_LIMITS]
+    grf = []
+    for s in ("r", "l"):
+        sid = model.sensor(f"grf_{s}").id
+        grf.append(model.sensor_adr[sid])
+    return Layout(
+        qpos_adr=np.array([model.jnt_qposadr[j] for j in jid]),
+        dof_adr=np.array([model.jnt_dofadr[j] for j in jid]),
+        tendon_id=np.array([model.tendon(n).id for n in MUSCLES]),
+        actuator_id=np.array([model.actuator(n).id for n in MUSCLES]),
+        sphere_geom=np.array([model.geom(n).id for n in CONTACT_SPHERES]),
+        segment_body=np.array([model.body(n).id for n in SEGMENTS]),
+        root_body=model.body("pelvis").id,
+        grf_adr=np.array(grf),
+        limit_dof=np.array([model.jnt_dofadr[j] for j in lim_j]),
+        limit_qpos=np.array([model.jnt_qposadr[j] for j in lim_j]),
+        limit_table=np.array([[lim.lower, lim.upper, lim.stiffness, lim.damping] for lim in JOINT_LIMITS]),
+        total_mass=float(model.body_subtreemass[0]),
+    )
+
+
+def muscle_params(model: mujoco.MjModel | None = None):
+    """MuscleParams of the 18 muscles, read from the MJCF's <custom> numerics (single source: the .osim)."""
+    from .muscle import MuscleParams
+
+    model = model if model is not None else load_model()
+    rows = []
+    for n in MUSCLES:
+        nid = model.numeric(f"muscle:{n}").id
+        adr, size = model.numeric_adr[nid], model.numeric_size[nid]
+        rows.append(model.numeric_data[adr:adr + size])
+    a = np.array(rows, dtype=float)
+    return MuscleParams(names=MUSCLES, fmax=a[:, 0].copy(), lopt=a[:, 1].copy(),
+                        lslack=a[:, 2].copy(), alpha_opt=a[:, 3].copy())
+
+
+def coords_to_qpos(model: mujoco.MjModel, coords: np.ndarray, lay: Layout | None = None) -> np.ndarray:
+    """(…, 9) OpenSim coordinates (rad, m) -> (…, nq) MuJoCo qpos. Same signs by construction."""
+    lay = lay or layout(model)
+    coords = np.asarray(coords, float)
+    q = np.zeros(coords.shape[:-1] + (model.nq,))
+    q[..., lay.qpos_adr] = coords
+    return q
+
+
+def qpos_to_coords(qpos: np.ndarray, lay: Layout) -> np.ndarray:
+    return np.asarray(qpos)[..., lay.qpos_adr]
+
+
+def lowest_sphere_height(model: mujoco.MjModel, qpos: np.ndarray, data: mujoco.MjData | None = None) -> float:
+    """Height (m) of the lowest point of the contact spheres above the floor at pose qpos."""
+    data = data or mujoco.MjData(model)
+    data.qpos[:] = qpos
+    mujoco.mj_kinematics(model, data)
+    ids = [model.geom(n).id for n in CONTACT_SPHERES]
+    return float(min(data.geom_xpos[i, 2] - model.geom_size[i, 0] for i in ids))
+
+
+def ground_corrected(model: mujoco.MjModel, qpos: np.ndarray, depth: float = STANDING_DEPTH) -> np.ndarray:
+    """Raise the pose so that no contact sphere sits deeper than `depth` (m) in the floor; never lower it."""
+    q = np.array(qpos, float)
+    h = lowest_sphere_height(model, q)
+    if h < -depth:
+        q[model.jnt_qposadr[model.joint("pelvis_ty").id]] += (-depth - h)
+    return q

@@ -1,0 +1,275 @@
+"""Batch simulation of the full model on `mujoco.batch`: N independent runs, muscles + reflexes compiled.
+
+N = 1 is the interactive case; N = popsize is one CMA-ES generation. Per step, MuJoCo advances every
+running simulation on its thread pool, then one compiled kernel (reflexcore.kernel) updates muscles
+and controller for all of them; Python only loops over time steps.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from mujoco import batch as mjbatch
+
+from . import kernel, pathway
+from .model import Layout, coords_to_qpos, ground_corrected, layout, load_model, muscle_params
+from .muscle import curves_tendon, equilibrate_batch
+from .names import MUSCLES, N_MUSCLES, N_PER_LEG
+from .objective import FALL_HEIGHT
+
+# Chosen from the convergence study in README ("Time step"): see reflexgait bench / tests/test_convergence.py.
+DEFAULT_TIMESTEP = 0.001  # s
+DEFAULT_RECORD_DT = 0.01  # s: one recorded sample per 10 ms (CSV, plots, playback)
+INIT_ITERATIONS = 8       # damped fixed-point iterations for the initial activation
+
+
+def default_threads() -> int:
+    import os
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+
+
+@dataclass
+class Rollout:
+    """One simulation's record (sampled every record_dt) and its outcome; arrays in COORDS/MUSCLES order."""
+
+    time: np.ndarray          # (T,) s
+    coords: np.ndarray        # (T, 9) rad / m
+    velocities: np.ndarray    # (T, 9) rad/s / m/s
+    com: np.ndarray           # (T, 2) whole-body COM x (forward), y (up), m
+    grf: np.ndarray           # (T, 2, 2) N, [right/left][x forward, y vertical]
+    excitation: np.ndarray    # (T, 18)
+    activation: np.ndarray    # (T, 18)
+    fiber_length: np.ndarray  # (T, 18) L / l_opt
+    force: np.ndarray         # (T, 18) F / F_max
+    mtu_length: np.ndarray    # (T, 18) m
+    status: str               # 'done' | 'fell' | 'diverged' | 'running'
+    t_sim: float              # s
+    distance: float           # m, the objective's d
+    effort: float             # integral of sum a^3 over the effort window
+    body_weight: float        # N
+    timestep: float           # s
+
+    @property
+    def fell(self) -> bool:
+        return self.status in ("fell", "diverged")
+
+    @property
+    def diverged(self) -> bool:
+        return self.status == "diverged"
+
+
+@dataclass
+class BatchResult:
+    """Outcome of every simulation of a batch (no records)."""
+
+    status: np.ndarray    # (N,) int codes, kernel.STATUS_NAMES
+    t_sim: np.ndarray     # (N,) s
+    distance: np.ndarray  # (N,) m
+    effort: np.ndarray    # (N,)
+    messages: list = field(default_factory=list)
+
+    @property
+    def fell(self) -> np.ndarray:
+        return (self.status == kernel.FELL) | (self.status == kernel.DIVERGED)
+
+
+class BatchSimulator:
+    """N simulations of H0918v3 with our muscles and the reflex controller, stepped together."""
+
+    def __init__(self, nsim: int, *, timestep: float = DEFAULT_TIMESTEP, nthread: int | None = None):
+        if nsim < 1:
+            raise ValueError(f"nsim = {nsim} must be >= 1")
+        self.model = load_model(timestep)
+        self.dt = float(self.model.opt.timestep)
+        self.lay: Layout = layout(self.model)
+        if not (np.array_equal(self.lay.tendon_id, np.arange(N_MUSCLES))
+                and np.array_equal(self.lay.actuator_id, np.arange(N_MUSCLES))):
+            raise RuntimeError("model tendons/actuators must be in reflexcore.names.MUSCLES order")
+        self.mp = muscle_params(self.model)
+        self.width = np.ascontiguousarray(self.mp.width)
+        self.nsim = nsim
+        self.nthread = min(nthread or default_threads(), nsim)
+        self.batch = mjbatch.Batch(self.model, nsim=nsim, nthread=self.nthread, persistent=True)
+        b = self.batch
+        self.qpos, self.qvel, self.ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        self.qfrc, self.time = b.bind("qfrc_applied"), b.bind("time")
+        self.lmt, self.com = b.bind("ten_length"), b.bind("subtree_com")
+        self.xipos, self.sens = b.bind("xipos"), b.bind("sensordata")
+        self.dsteps = pathway.delay_steps(self.dt)
+        self.D = int(self.dsteps.max()) + 1
+        self.rec_ix = np.ascontiguousarray(self.lay.qpos_adr)
+        self._allocated = False
+
+    # --- setup ---------------------------------------------------------------------------------
+    def reset(self, params, coords, velocities, *, t_end: float, effort_window: tuple[float, float] | None = None,
+              record_dt: float | None = DEFAULT_RECORD_DT) -> None:
+        """Start every simulation from its initial state (COORDS order, rad/m and rad/s, m/s).
+
+        params (N, 71) or (71,); coords/velocities (N, 9) or (9,); t_end: simulated time (s);
+        effort_window: [t0, t1) of the effort integral (default [t_end/3, 2 t_end/3]);
+        record_dt: sample interval of the record (s) or None for no record (optimisation).
+        """
+        n = self.nsim
+        P = np.ascontiguousarray(np.broadcast_to(np.asarray(params, float), (n, pathway.N_PARAMS)))
+        for i in range(n):
+            pathway.validate_vector(P[i])
+        C = np.broadcast_to(np.asarray(coords, float), (n, 9))
+        V = np.broadcast_to(np.asarray(velocities, float), (n, 9))
+        if not (np.all(np.isfinite(C)) and np.all(np.isfinite(V))):
+            raise ValueError("initial state: coordinates and velocities must be finite")
+        if not (0 < t_end <= 3600):
+            raise ValueError(f"t_end = {t_end} out of range (0, 3600] s")
+        self.params = P
+        self.t_end = float(t_end)
+        self.effort_window = effort_window or (t_end / 3.0, 2.0 * t_end / 3.0)
+        b = self.batch
+        b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
+        for i in range(n):
+            self.qpos[i] = ground_corrected(self.model, coords_to_qpos(self.model, C[i], self.lay))
+        self.qvel[:] = 0.0
+        self.qvel[:, self.lay.dof_adr] = V
+        self.ctrl[:] = 0.0
+        self.qfrc[:] = 0.0
+        self.time[:] = 0.0
+        b.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
+
+        shape = (n, N_MUSCLES)
+        self.L, self.act = np.zeros(shape), np.full(shape, 0.01)
+        self.force, self.u = np.zeros(shape), np.zeros(shape)
+        self.histL = np.zeros((n, self.D, N_MUSCLES))
+        self.histF = np.zeros((n, self.D, N_MUSCLES))
+        self.status = np.zeros(n, np.int64)
+        self.kstep = np.zeros(n, np.int64)
+        self.t_sim = np.zeros(n)
+        self.effort = np.zeros(n)
+        self.seg_ids = np.ascontiguousarray(self.lay.segment_body)
+        self.seg_x0 = self.xipos[:, self.seg_ids, 0].copy()
+        self.seg_x_end = self.seg_x0.copy()
+        self._initial_activation()
+
+        nsteps = int(round(self.t_end / self.dt))
+        if record_dt:
+            self.rec_every = max(1, int(round(record_dt / self.dt)))
+            R = nsteps // self.rec_every + 1
+        else:
+            self.rec_every, R = 0, 0
+        self.rec_i = np.zeros(n, np.int64)
+        self.rec_q = np.zeros((n, R, 9))
+        self.rec_qd = np.zeros((n, R, 9))
+        self.rec_com = np.zeros((n, R, 2))
+        self.rec_u, self.rec_a = np.zeros((n, R, N_MUSCLES)), np.zeros((n, R, N_MUSCLES))
+        self.rec_l, self.rec_f = np.zeros((n, R, N_MUSCLES)), np.zeros((n, R, N_MUSCLES))
+        self.rec_tend = np.zeros((n, R, N_MUSCLES))
+        self.rec_grf = np.zeros((n, R, 2, 2))
+        self.messages: list[str] = []
+        self._kernel(True)
+
+    def _tendon_force(self, L: np.ndarray) -> np.ndarray:
+        lt = self.lmt - np.sqrt(np.maximum(L * L - self.width ** 2, 0.0))
+        return self.mp.fmax * curves_tendon((lt - self.mp.lslack) / self.mp.lslack)
+
+    def _initial_activation(self) -> None:
+        """Equilibrate the fibres at the initial pose and set the activation to the controller's own output.
+
+        Damped fixed point a <- (a + u(L(a), F(a))) / 2 with undelayed signals (the delay lines start
+        filled with the initial signals), so the run starts near its own steady excitation.
+        """
+        a = np.full((self.nsim, N_MUSCLES), 0.01)
+        lmt = np.ascontiguousarray(self.lmt)
+        for _ in range(INIT_ITERATIONS):
+            equilibrate_batch(lmt, a, self.mp.fmax, self.mp.lopt, self.mp.lslack, self.width, self.L)
+            F = self._tendon_force(self.L)
+            Ln = (self.L / self.mp.lopt).reshape(self.nsim, 2, N_PER_LEG)
+            Fn = (F / self.mp.fmax).reshape(self.nsim, 2, N_PER_LEG)
+            u = pathway.excitation_reference(self.params[:, None, :], Ln, Fn).reshape(self.nsim, N_MUSCLES)
+            a = np.clip(0.5 * (a + u), 0.01, 1.0)
+        equilibrate_batch(lmt, a, self.mp.fmax, self.mp.lopt, self.mp.lslack, self.width, self.L)
+        self.force[:] = self._tendon_force(self.L)
+        self.act[:] = a
+
+    # --- stepping ------------------------------------------------------------------------------
+    def _kernel(self, first: bool) -> int:
+        lay = self.lay
+        return kernel.step_kernel(
+            first, self.status, self.kstep, self.t_sim, self.effort, self.dt, self.t_end,
+            self.effort_window[0], self.effort_window[1], FALL_HEIGHT,
+            self.lmt, self.com, self.qpos, self.qvel, self.ctrl, self.qfrc, self.xipos, self.seg_ids, self.seg_x_end,
+            self.L, self.act, self.force, self.u, self.mp.fmax, self.mp.lopt, self.mp.lslack, self.width,
+            self.params, self.histL, self.histF, pathway.C_INDEX, pathway.KL_INDEX, pathway.KF_INDEX,
+            pathway.TARGET_INDEX, pathway.SOURCE_INDEX, self.dsteps,
+            lay.limit_qpos, lay.limit_dof, lay.limit_table,
+            self.rec_every, self.rec_i, self.rec_ix, self.rec_q, self.rec_qd, self.rec_com, self.rec_u,
+            self.rec_a, self.rec_l, self.rec_f, self.rec_tend, self.sens, lay.grf_adr, self.rec_grf, lay.root_body)
+
+    def step(self, nstep: int = 1) -> int:
+        """Advance every running simulation by up to nstep steps; returns how many still run."""
+        running = int(np.count_nonzero(self.status == kernel.RUNNING))
+        vel = mujoco.mjtStage.mjSTAGE_VEL
+        for _ in range(nstep):
+            if running == 0:
+                break
+            ids = None if running == self.nsim else np.flatnonzero(self.status == kernel.RUNNING)
+            try:
+                self.batch.step(ids, stage=vel)
+            except mjbatch.SimulationError as err:
+                for i in err.ids:
+                    self.status[i] = kernel.DIVERGED
+                    self.t_sim[i] = self.kstep[i] * self.dt
+                    self.seg_x_end[i] = np.nan_to_num(self.xipos[i, self.seg_ids, 0])
+                    self.messages.append(f"simulation {i}: {self.batch.error(int(i))}")
+            # MuJoCo resets a simulation whose accelerations blow up: its clock jumps back.
+            reset = (self.status == kernel.RUNNING) & (self.time < (self.kstep + 0.5) * self.dt)
+            if reset.any():
+                for i in np.flatnonzero(reset):
+                    self.status[i] = kernel.DIVERGED
+                    self.t_sim[i] = self.kstep[i] * self.dt
+                    self.messages.append(f"simulation {i}: MuJoCo reset the state (unstable accelerations)")
+            running = self._kernel(False)
+        return running
+
+    def run(self, progress=None, chunk: int = 500) -> BatchResult:
+        """Step until every simulation has ended; progress(fraction) is called every `chunk` steps."""
+        total = max(1, int(round(self.t_end / self.dt)))
+        while self.step(chunk):
+            if progress is not None:
+                progress(min(1.0, float(self.kstep.max()) / total))
+        if progress is not None:
+            progress(1.0)
+        return self.result()
+
+    # --- results -------------------------------------------------------------------------------
+    def distances(self) -> np.ndarray:
+        from .objective import distance
+        return np.array([distance(self.seg_x0[i], self.seg_x_end[i]) for i in range(self.nsim)])
+
+    def result(self) -> BatchResult:
+        return BatchResult(self.status.copy(), self.t_sim.copy(), self.distances(), self.effort.copy(),
+                           list(self.messages))
+
+    def rollout(self, i: int = 0) -> Rollout:
+        """The record and outcome of simulation i."""
+        r = int(self.rec_i[i])
+        rec_t = np.arange(r) * self.rec_every * self.dt
+        d = self.distances()[i]
+        return Rollout(
+            time=rec_t, coords=self.rec_q[i, :r].copy(), velocities=self.rec_qd[i, :r].copy(),
+            com=self.rec_com[i, :r].copy(), grf=self.rec_grf[i, :r].copy(),
+            excitation=self.rec_u[i, :r].copy(), activation=self.rec_a[i, :r].copy(),
+            fiber_length=self.rec_l[i, :r].copy(), force=self.rec_f[i, :r].copy(),
+            mtu_length=self.rec_tend[i, :r].copy(),
+            status=kernel.STATUS_NAMES[int(self.status[i])], t_sim=float(self.t_sim[i]) if self.status[i] else float(self.kstep[i] * self.dt),
+            distance=float(d), effort=float(self.effort[i]), body_weight=self.lay.body_weight, timestep=self.dt)
+
+
+def simulate(params, coords, velocities, t_end: float, *, timestep: float = DEFAULT_TIMESTEP,
+             record_dt: float | None = DEFAULT_RECORD_DT, effort_window=None) -> Rollout:
+    """Run one simulation to the end (t_end or a fall) and return its record."""
+    sim = BatchSimulator(1, timestep=timestep, nthread=1)
+    sim.reset(params, coords, velocities, t_end=t_end, effort_window=effort_window, record_dt=record_dt)
+    sim.run()
+    return sim.rollout(0)
+
+
+__all__ = ["BatchSimulator", "BatchResult", "Rollout", "simulate", "DEFAULT_TIMESTEP", "MUSCLES", "math"]
