@@ -59,102 +59,116 @@ def limit_torques(qpos, qvel, lim_q, lim_v, lim_tab, qfrc):
 
 
 @njit(cache=True)
-def step_kernel(first, status, kstep, t_sim, effort, dt, t_end, eff_t0, eff_t1, fall_h,
+def _advance(i, first, status, kstep, t_sim, effort, dt, t_end, eff_t0, eff_t1, fall_h, clock,
                 lmt, com, qpos, qvel, ctrl, qfrc, xipos, seg_ids, seg_x_end,
-                L, act, force, u, fmax, lopt, lslack, width,
+                L, vel, act, force, u, fmax, lopt, lslack, width,
                 params, histL, histF, c_idx, kl_idx, kf_idx, tgt, src, dsteps,
                 lim_q, lim_v, lim_tab,
                 rec_every, rec_i, rec_ix, rec_q, rec_qd, rec_com, rec_u, rec_a, rec_l, rec_f, rec_tend,
                 sens, grf_adr, rec_grf, root):
-    """Advance muscles/controller of every running simulation by one step (see module doc).
-
-    first=True: initialise at k=0 (no muscle integration; fills the delay lines with the initial signals).
-    Returns the number of simulations still running.
-    """
-    n = status.shape[0]
+    """Advance simulation i by one step (see module doc); returns 1 while it keeps running, else 0."""
     nm = L.shape[1]
     D = histL.shape[1]
+    if status[i] != RUNNING:
+        return 0
+    if not first:
+        kstep[i] += 1
+        for m in range(nm):
+            act[i, m] = activation_step(act[i, m], u[i, m], dt)
+            Ln, vn, F = fiber_step(L[i, m], lmt[i, m], act[i, m], fmax[m], lopt[m], lslack[m], width[m], dt, vel[i, m])
+            L[i, m] = Ln
+            vel[i, m] = vn
+            force[i, m] = F
+    k = kstep[i]
+    t = k * dt
+    # termination checks on the state at step k; MuJoCo resets an unstable simulation (clock jumps back)
+    bad = (not first) and clock[i] < (k - 0.5) * dt
+    for j in range(qvel.shape[1]):
+        if not (abs(qvel[i, j]) < MAX_QVEL):
+            bad = True
+    for j in range(qpos.shape[1]):
+        if not (abs(qpos[i, j]) < MAX_ABS_X):
+            bad = True
+    for m in range(nm):
+        if not (force[i, m] == force[i, m]) or not (L[i, m] == L[i, m]):
+            bad = True
+    if bad:
+        status[i] = DIVERGED
+        t_sim[i] = t
+        for b in range(seg_ids.shape[0]):
+            x = xipos[i, seg_ids[b], 0]
+            seg_x_end[i, b] = x if x == x else 0.0
+        return 0
+    if com[i, root, 2] < fall_h:
+        status[i] = FELL
+        t_sim[i] = t
+        for b in range(seg_ids.shape[0]):
+            seg_x_end[i, b] = xipos[i, seg_ids[b], 0]
+        return 0
+    # sensory signals at k into the delay lines
+    slot = k % D
+    for m in range(nm):
+        histL[i, slot, m] = L[i, m] / lopt[m]
+        histF[i, slot, m] = force[i, m] / fmax[m]
+    if first:
+        for s in range(D):
+            for m in range(nm):
+                histL[i, s, m] = histL[i, slot, m]
+                histF[i, s, m] = histF[i, slot, m]
+    excite(params[i], histL[i], histF[i], slot, c_idx, kl_idx, kf_idx, tgt, src, dsteps, D, k, u[i])
+    if t >= eff_t0 and t < eff_t1:
+        e = 0.0
+        for m in range(nm):
+            e += act[i, m] * act[i, m] * act[i, m]
+        effort[i] += e * dt
+    if rec_every > 0 and k % rec_every == 0:
+        r = rec_i[i]
+        if r < rec_q.shape[1]:
+            for j in range(rec_ix.shape[0]):
+                rec_q[i, r, j] = qpos[i, rec_ix[j]]
+                rec_qd[i, r, j] = qvel[i, rec_ix[j]]
+            rec_com[i, r, 0] = com[i, root, 0]
+            rec_com[i, r, 1] = com[i, root, 2]
+            for m in range(nm):
+                rec_u[i, r, m] = u[i, m]
+                rec_a[i, r, m] = act[i, m]
+                rec_l[i, r, m] = L[i, m] / lopt[m]
+                rec_f[i, r, m] = force[i, m] / fmax[m]
+                rec_tend[i, r, m] = lmt[i, m]
+            for leg in range(2):
+                # contact sensor (netforce, world frame) is the force on the floor: negate for the GRF
+                rec_grf[i, r, leg, 0] = -sens[i, grf_adr[leg]]
+                rec_grf[i, r, leg, 1] = -sens[i, grf_adr[leg] + 2]
+            rec_i[i] = r + 1
+    if t + 0.5 * dt >= t_end:
+        status[i] = DONE
+        t_sim[i] = t
+        for b in range(seg_ids.shape[0]):
+            seg_x_end[i, b] = xipos[i, seg_ids[b], 0]
+        return 0
+    # actuator forces and limit torques for the next physics step
+    for m in range(nm):
+        ctrl[i, m] = -force[i, m]
+    limit_torques(qpos[i], qvel[i], lim_q, lim_v, lim_tab, qfrc[i])
+    return 1
+
+
+@njit(cache=True, nogil=True)
+def step_kernel(first, status, kstep, t_sim, effort, dt, t_end, eff_t0, eff_t1, fall_h, clock,
+                lmt, com, qpos, qvel, ctrl, qfrc, xipos, seg_ids, seg_x_end,
+                L, vel, act, force, u, fmax, lopt, lslack, width,
+                params, histL, histF, c_idx, kl_idx, kf_idx, tgt, src, dsteps,
+                lim_q, lim_v, lim_tab,
+                rec_every, rec_i, rec_ix, rec_q, rec_qd, rec_com, rec_u, rec_a, rec_l, rec_f, rec_tend,
+                sens, grf_adr, rec_grf, root):
+    """Advance muscles/controller of every running simulation by one step, one simulation after the other.
+
+    Releases the GIL, so that shards of a population can run on their own threads (reflexcore.evaluate).
+
+    first=True: initialise at k=0 (no muscle integration; fills the delay lines with the initial signals).
+    clock: MuJoCo's time per simulation (s). Returns the number of simulations still running.
+    """
     running = 0
-    for i in range(n):
-        if status[i] != RUNNING:
-            continue
-        if not first:
-            kstep[i] += 1
-            for m in range(nm):
-                act[i, m] = activation_step(act[i, m], u[i, m], dt)
-                Ln, vn, F = fiber_step(L[i, m], lmt[i, m], act[i, m], fmax[m], lopt[m], lslack[m], width[m], dt)
-                L[i, m] = Ln
-                force[i, m] = F
-        k = kstep[i]
-        t = k * dt
-        # termination checks on the state at step k
-        bad = False
-        for j in range(qvel.shape[1]):
-            if not (abs(qvel[i, j]) < MAX_QVEL):
-                bad = True
-        for j in range(qpos.shape[1]):
-            if not (abs(qpos[i, j]) < MAX_ABS_X):
-                bad = True
-        for m in range(nm):
-            if not (force[i, m] == force[i, m]) or not (L[i, m] == L[i, m]):
-                bad = True
-        if bad:
-            status[i] = DIVERGED
-            t_sim[i] = t
-            for b in range(seg_ids.shape[0]):
-                x = xipos[i, seg_ids[b], 0]
-                seg_x_end[i, b] = x if x == x else 0.0
-            continue
-        if com[i, root, 2] < fall_h:
-            status[i] = FELL
-            t_sim[i] = t
-            for b in range(seg_ids.shape[0]):
-                seg_x_end[i, b] = xipos[i, seg_ids[b], 0]
-            continue
-        # sensory signals at k into the delay lines
-        slot = k % D
-        for m in range(nm):
-            histL[i, slot, m] = L[i, m] / lopt[m]
-            histF[i, slot, m] = force[i, m] / fmax[m]
-        if first:
-            for s in range(D):
-                for m in range(nm):
-                    histL[i, s, m] = histL[i, slot, m]
-                    histF[i, s, m] = histF[i, slot, m]
-        excite(params[i], histL[i], histF[i], slot, c_idx, kl_idx, kf_idx, tgt, src, dsteps, D, k, u[i])
-        if t >= eff_t0 and t < eff_t1:
-            e = 0.0
-            for m in range(nm):
-                e += act[i, m] * act[i, m] * act[i, m]
-            effort[i] += e * dt
-        if rec_every > 0 and k % rec_every == 0:
-            r = rec_i[i]
-            if r < rec_q.shape[1]:
-                for j in range(rec_ix.shape[0]):
-                    rec_q[i, r, j] = qpos[i, rec_ix[j]]
-                    rec_qd[i, r, j] = qvel[i, rec_ix[j]]
-                rec_com[i, r, 0] = com[i, root, 0]
-                rec_com[i, r, 1] = com[i, root, 2]
-                for m in range(nm):
-                    rec_u[i, r, m] = u[i, m]
-                    rec_a[i, r, m] = act[i, m]
-                    rec_l[i, r, m] = L[i, m] / lopt[m]
-                    rec_f[i, r, m] = force[i, m] / fmax[m]
-                    rec_tend[i, r, m] = lmt[i, m]
-                for leg in range(2):
-                    # contact sensor (netforce, world frame) is the force on the floor: negate for the GRF
-                    rec_grf[i, r, leg, 0] = -sens[i, grf_adr[leg]]
-                    rec_grf[i, r, leg, 1] = -sens[i, grf_adr[leg] + 2]
-                rec_i[i] = r + 1
-        if t + 0.5 * dt >= t_end:
-            status[i] = DONE
-            t_sim[i] = t
-            for b in range(seg_ids.shape[0]):
-                seg_x_end[i, b] = xipos[i, seg_ids[b], 0]
-            continue
-        # actuator forces and limit torques for the next physics step
-        for m in range(nm):
-            ctrl[i, m] = -force[i, m]
-        limit_torques(qpos[i], qvel[i], lim_q, lim_v, lim_tab, qfrc[i])
-        running += 1
+    for i in range(status.shape[0]):
+        running += _advance(i, first, status, kstep, t_sim, effort, dt, t_end, eff_t0, eff_t1, fall_h, clock, lmt, com, qpos, qvel, ctrl, qfrc, xipos, seg_ids, seg_x_end, L, vel, act, force, u, fmax, lopt, lslack, width, params, histL, histF, c_idx, kl_idx, kf_idx, tgt, src, dsteps, lim_q, lim_v, lim_tab, rec_every, rec_i, rec_ix, rec_q, rec_qd, rec_com, rec_u, rec_a, rec_l, rec_f, rec_tend, sens, grf_adr, rec_grf, root)
     return running

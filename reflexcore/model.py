@@ -13,7 +13,7 @@ from .paths import model_path
 BODY_WEIGHT_G = 9.80665  # m/s^2, OpenSim's gravity
 CONTACT_SPHERES = ("heel_r", "toe_r", "heel_l", "toe_l")
 SEGMENTS = ("pelvis", "femur_r", "tibia_r", "calcn_r", "femur_l", "tibia_l", "calcn_l", "torso")
-STANDING_DEPTH = 0.006  # m: penetration of the lowest contact sphere the initial state is corrected to
+STANDING_DEPTH = 0.003  # m: deepest initial penetration of a contact sphere (deeper starts are raised to it)
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ from .model import Layout, coords_to_qpos, ground_corrected, layout, load_model,
 from .muscle import curves_tendon, equilibrate_batch
 from .names import MUSCLES, N_MUSCLES, N_PER_LEG
 from .objective import FALL_HEIGHT
+from .objective import effort_window as effort_window_of
 
 # Chosen from the convergence study in README ("Time step"): see reflexgait bench / tests/test_convergence.py.
 DEFAULT_TIMESTEP = 0.001  # s
@@ -100,6 +101,7 @@ class BatchSimulator:
         self.dsteps = pathway.delay_steps(self.dt)
         self.D = int(self.dsteps.max()) + 1
         self.rec_ix = np.ascontiguousarray(self.lay.qpos_adr)
+
         self._allocated = False
 
     # --- setup ---------------------------------------------------------------------------------
@@ -108,7 +110,7 @@ class BatchSimulator:
         """Start every simulation from its initial state (COORDS order, rad/m and rad/s, m/s).
 
         params (N, 71) or (71,); coords/velocities (N, 9) or (9,); t_end: simulated time (s);
-        effort_window: [t0, t1) of the effort integral (default [t_end/3, 2 t_end/3]);
+        effort_window: [t0, t1) of the effort integral (default objective.effort_window(t_end));
         record_dt: sample interval of the record (s) or None for no record (optimisation).
         """
         n = self.nsim
@@ -123,7 +125,7 @@ class BatchSimulator:
             raise ValueError(f"t_end = {t_end} out of range (0, 3600] s")
         self.params = P
         self.t_end = float(t_end)
-        self.effort_window = effort_window or (t_end / 3.0, 2.0 * t_end / 3.0)
+        self.effort_window = effort_window or effort_window_of(t_end)
         b = self.batch
         b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
         for i in range(n):
@@ -137,6 +139,7 @@ class BatchSimulator:
 
         shape = (n, N_MUSCLES)
         self.L, self.act = np.zeros(shape), np.full(shape, 0.01)
+        self.vel = np.zeros(shape)  # normalised fibre velocity (Newton's starting guess)
         self.force, self.u = np.zeros(shape), np.zeros(shape)
         self.histL = np.zeros((n, self.D, N_MUSCLES))
         self.histF = np.zeros((n, self.D, N_MUSCLES))
@@ -194,9 +197,9 @@ class BatchSimulator:
         lay = self.lay
         return kernel.step_kernel(
             first, self.status, self.kstep, self.t_sim, self.effort, self.dt, self.t_end,
-            self.effort_window[0], self.effort_window[1], FALL_HEIGHT,
+            self.effort_window[0], self.effort_window[1], FALL_HEIGHT, self.time,
             self.lmt, self.com, self.qpos, self.qvel, self.ctrl, self.qfrc, self.xipos, self.seg_ids, self.seg_x_end,
-            self.L, self.act, self.force, self.u, self.mp.fmax, self.mp.lopt, self.mp.lslack, self.width,
+            self.L, self.vel, self.act, self.force, self.u, self.mp.fmax, self.mp.lopt, self.mp.lslack, self.width,
             self.params, self.histL, self.histF, pathway.C_INDEX, pathway.KL_INDEX, pathway.KF_INDEX,
             pathway.TARGET_INDEX, pathway.SOURCE_INDEX, self.dsteps,
             lay.limit_qpos, lay.limit_dof, lay.limit_table,
@@ -207,10 +210,12 @@ class BatchSimulator:
         """Advance every running simulation by up to nstep steps; returns how many still run."""
         running = int(np.count_nonzero(self.status == kernel.RUNNING))
         vel = mujoco.mjtStage.mjSTAGE_VEL
+        ids = None
         for _ in range(nstep):
             if running == 0:
                 break
-            ids = None if running == self.nsim else np.flatnonzero(self.status == kernel.RUNNING)
+            if running < self.nsim and (ids is None or ids.size != running):
+                ids = np.flatnonzero(self.status == kernel.RUNNING)
             try:
                 self.batch.step(ids, stage=vel)
             except mjbatch.SimulationError as err:
@@ -219,13 +224,6 @@ class BatchSimulator:
                     self.t_sim[i] = self.kstep[i] * self.dt
                     self.seg_x_end[i] = np.nan_to_num(self.xipos[i, self.seg_ids, 0])
                     self.messages.append(f"simulation {i}: {self.batch.error(int(i))}")
-            # MuJoCo resets a simulation whose accelerations blow up: its clock jumps back.
-            reset = (self.status == kernel.RUNNING) & (self.time < (self.kstep + 0.5) * self.dt)
-            if reset.any():
-                for i in np.flatnonzero(reset):
-                    self.status[i] = kernel.DIVERGED
-                    self.t_sim[i] = self.kstep[i] * self.dt
-                    self.messages.append(f"simulation {i}: MuJoCo reset the state (unstable accelerations)")
             running = self._kernel(False)
         return running
 

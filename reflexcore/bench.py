@@ -1,0 +1,134 @@
+"""Speed benchmark of the simulator (`reflexgait bench`): bare MuJoCo floor vs full muscles+controller.
+
+All numbers come from one run on the same machine, so ratios are meaningful even on a noisy host.
+Each timing repeats a fixed window of steps from the preset's initial state and keeps the fastest.
+"""
+from __future__ import annotations
+
+import time
+
+import mujoco
+import numpy as np
+
+from .preset import Preset, load_preset
+from .simulator import DEFAULT_TIMESTEP, BatchSimulator, default_threads
+
+
+def _perturbed(params: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
+    """n copies of params with small in-bound perturbations (distinct but similar simulations)."""
+    from . import pathway
+    rng = np.random.default_rng(seed)
+    P = params[None, :] + 0.01 * rng.standard_normal((n, params.size))
+    return np.clip(P, pathway.LOWER, pathway.UPPER)
+
+
+def bare_us_per_step(preset: Preset, timestep: float, steps: int, repeats: int) -> float:
+    """The floor (us/step): one MjData stepped by mj_step replaying the actuator forces and limit
+    torques that the full simulation computed, so MuJoCo visits the same states with our work off."""
+    sim = BatchSimulator(1, timestep=timestep, nthread=1)
+    sim.reset(preset.params, preset.qpos_si(), preset.qvel_si(), t_end=steps * timestep * 2, record_dt=None)
+    model = sim.model
+    start = sim.batch.get_data(0)
+    qpos0, qvel0 = start.qpos.copy(), start.qvel.copy()
+    ctrl, qfrc = [], []
+    for _ in range(steps):
+        ctrl.append(sim.ctrl[0].copy())
+        qfrc.append(sim.qfrc[0].copy())
+        if not sim.step(1):
+            break
+    best = np.inf
+    for _ in range(repeats):
+        d = mujoco.MjData(model)
+        d.qpos[:], d.qvel[:] = qpos0, qvel0
+        mujoco.mj_forward(model, d)
+        t0 = time.perf_counter()
+        for c, f in zip(ctrl, qfrc):
+            d.ctrl[:] = c
+            d.qfrc_applied[:] = f
+            mujoco.mj_step(model, d)
+        best = min(best, (time.perf_counter() - t0) / len(ctrl) * 1e6)
+    return best
+
+
+def full_us_per_step(preset: Preset, timestep: float, steps: int, repeats: int) -> float:
+    """Wall time (us) per step of one simulation with muscles and controller on."""
+    sim = BatchSimulator(1, timestep=timestep, nthread=1)
+    best = np.inf
+    for _ in range(repeats):
+        sim.reset(preset.params, preset.qpos_si(), preset.qvel_si(), t_end=steps * timestep, record_dt=None)
+        t0 = time.perf_counter()
+        sim.run()
+        best = min(best, (time.perf_counter() - t0) / max(1, sim.kstep[0]) * 1e6)
+    return best
+
+
+def batch_us_per_sim_step(P, preset: Preset, timestep: float, steps: int, repeats: int, threads: int) -> float:
+    """Wall time (us) per simulation-step of a population run as shards on `threads` threads."""
+    from .evaluate import run_population
+    from .objective import effort_window
+    best = np.inf
+    t_end = steps * timestep
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        res = run_population(P, preset.qpos_si(), preset.qvel_si(), t_end=t_end, effort_window=effort_window(t_end),
+                             timestep=timestep, nthread=threads)
+        wall = time.perf_counter() - t0
+        sim_steps = float(np.sum(np.round(res.t_sim / timestep)))
+        best = min(best, wall / sim_steps * 1e6)
+    return best
+
+
+def run_bench(preset: str | Preset = "walk_fwd", *, timestep: float = DEFAULT_TIMESTEP, batch_size: int = 64,
+              threads: int | None = None, steps: int = 400, repeats: int = 5, generation: bool = True,
+              progress=None) -> dict:
+    """Measure and return the benchmark dictionary (see README, 'Benchmark')."""
+    preset = load_preset(preset) if isinstance(preset, str) else preset
+    threads = threads or default_threads()
+    say = progress or (lambda msg: None)
+    # warm up the compiled kernels
+    BatchSimulator(1, timestep=timestep, nthread=1).reset(preset.params, preset.qpos_si(), preset.qvel_si(),
+                                                           t_end=0.01, record_dt=None)
+    say("bare MuJoCo step")
+    bare = bare_us_per_step(preset, timestep, steps, repeats)
+    say("one simulation, muscles on")
+    full = full_us_per_step(preset, timestep, steps, repeats)
+    threads = min(threads, batch_size)
+    say(f"batch of {batch_size} on {threads} threads")
+    P = _perturbed(preset.params, batch_size)
+    batch_us = batch_us_per_sim_step(P, preset, timestep, steps, repeats, threads)
+    core_us = batch_us * threads
+    out = {
+        "preset": preset.name,
+        "timestep": timestep,
+        "steps_per_timing": steps,
+        "bare_us_per_step": round(bare, 3),
+        "full_us_per_step": round(full, 3),
+        "batch_size": batch_size,
+        "batch_threads": threads,
+        "batch_us_per_sim_step": round(batch_us, 3),
+        "batch_core_us_per_sim_step": round(core_us, 3),
+        "core_time_ratio_to_bare": round(core_us / bare, 3),
+        "realtime_factor_per_core": round(timestep / (core_us * 1e-6), 1),
+    }
+    if generation:
+        say("one CMA-ES generation (popsize 16, 10 s simulations)")
+        out.update(generation_bench(preset, timestep=timestep, threads=threads))
+    return out
+
+
+def generation_bench(preset: Preset, *, timestep: float, threads: int, popsize: int = 16, duration: float = 10.0) -> dict:
+    """Wall time of one generation: popsize simulations of `duration` s evaluated as one batch."""
+    from .evaluate import evaluate_batch
+    P = _perturbed(preset.params, popsize, seed=1)
+    t0 = time.perf_counter()
+    res = evaluate_batch(P, preset, duration=duration, timestep=timestep, nthread=threads)
+    wall = time.perf_counter() - t0
+    simulated = float(np.sum(res.t_sim))
+    return {
+        "generation_popsize": popsize,
+        "generation_duration_s": duration,
+        "generation_wall_s": round(wall, 3),
+        "generation_evals_per_s": round(popsize / wall, 2),
+        "generation_simulated_s": round(simulated, 2),
+        "generation_falls": int(np.count_nonzero(res.fell)),
+    }

@@ -1,0 +1,108 @@
+"""Score parameter vectors with the paper's objective: one batch of simulations per call."""
+from __future__ import annotations
+
+import dataclasses
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import kernel
+from .objective import cost_terms, effort_window
+from .preset import Objective, Preset
+from .simulator import DEFAULT_TIMESTEP, BatchResult, BatchSimulator, default_threads
+
+_SIMS: dict[tuple, BatchSimulator] = {}
+
+
+@dataclass
+class Evaluation:
+    """Per-candidate outcome of evaluate_batch; arrays of shape (N,)."""
+
+    cost: np.ndarray
+    j_vel: np.ndarray
+    j_act: np.ndarray
+    distance: np.ndarray   # m
+    t_sim: np.ndarray      # s
+    effort: np.ndarray
+    status: np.ndarray     # kernel status codes
+
+    @property
+    def fell(self) -> np.ndarray:
+        return (self.status == kernel.FELL) | (self.status == kernel.DIVERGED)
+
+    @property
+    def diverged(self) -> np.ndarray:
+        return self.status == kernel.DIVERGED
+
+
+def objective_for(preset: Preset, duration: float | None) -> Objective:
+    """The preset's objective, with t_max replaced by `duration` (s) when given (quick searches)."""
+    if duration is None:
+        return preset.objective
+    return dataclasses.replace(preset.objective, t_max=float(duration))
+
+
+def simulator(n: int, timestep: float, shard: int = 0) -> BatchSimulator:
+    """A cached single-threaded BatchSimulator of n simulations for shard `shard` (building one compiles a batch)."""
+    key = (n, float(timestep), shard)
+    if key not in _SIMS:
+        _SIMS[key] = BatchSimulator(n, timestep=timestep, nthread=1)
+    return _SIMS[key]
+
+
+def _pool(n: int) -> ThreadPoolExecutor:
+    global _POOL
+    if _POOL is None or _POOL._max_workers != n:
+        _POOL = ThreadPoolExecutor(max_workers=n, thread_name_prefix="reflexcore-shard")
+    return _POOL
+
+
+_POOL: ThreadPoolExecutor | None = None
+
+
+def shards(n: int, k: int) -> list[slice]:
+    """Split n candidates into k contiguous, nearly equal shards."""
+    k = max(1, min(k, n))
+    edges = np.linspace(0, n, k + 1).round().astype(int)
+    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+def run_population(P, coords, velocities, *, t_end: float, effort_window, timestep: float, nthread: int):
+    """Simulate every row of P to the end, one shard per thread (MuJoCo and our kernel release the GIL).
+
+    Shards step independently, so no thread waits for another at every step; each simulation is
+    deterministic and independent of its shard, so results never depend on nthread.
+    """
+    parts = shards(P.shape[0], nthread)
+
+    def one(j_sl):
+        j, sl = j_sl
+        sim = simulator(sl.stop - sl.start, timestep, j)
+        sim.reset(P[sl], coords, velocities, t_end=t_end, effort_window=effort_window, record_dt=None)
+        return sim.run()
+
+    if len(parts) == 1:
+        results = [one((0, parts[0]))]
+    else:
+        results = list(_pool(len(parts)).map(one, enumerate(parts)))
+    cat = lambda name: np.concatenate([getattr(r, name) for r in results])
+    return BatchResult(cat("status"), cat("t_sim"), cat("distance"), cat("effort"),
+                       [m for r in results for m in r.messages])
+
+
+def evaluate_batch(params, preset: Preset, *, duration: float | None = None, timestep: float = DEFAULT_TIMESTEP,
+                   nthread: int | None = None, coords=None, velocities=None) -> Evaluation:
+    """J of every row of params (N, 71), each simulated from the preset's initial state to t_max or a fall.
+
+    A simulation that diverges ends as a fall (status DIVERGED) and is scored like one; nothing raises.
+    """
+    P = np.atleast_2d(np.asarray(params, float))
+    obj = objective_for(preset, duration)
+    res = run_population(P, preset.qpos_si() if coords is None else coords,
+                         preset.qvel_si() if velocities is None else velocities, t_end=obj.t_max,
+                         effort_window=effort_window(obj.t_max), timestep=timestep,
+                         nthread=nthread or default_threads())
+    j, jv, ja = cost_terms(res.distance, res.t_sim, res.effort, obj)
+    return Evaluation(np.atleast_1d(j), np.atleast_1d(jv), np.atleast_1d(ja), res.distance, res.t_sim, res.effort,
+                      res.status)

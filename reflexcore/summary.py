@@ -1,0 +1,77 @@
+"""One summary of a simulated run: outcome, objective J, gait analysis and similarity to human curves."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import gait
+from .objective import cost_terms
+from .preset import Objective
+from .simulator import Rollout
+
+CURVES = ("hip", "knee", "ankle", "grf")
+
+
+def reference_kind(gait_class: str) -> str:
+    """Human reference for the R values: running data for runs, walking data otherwise."""
+    return "run" if gait_class == "run" else "walk"
+
+
+def _clean(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def summarize(r: Rollout, objective: Objective) -> dict:
+    """JSON-ready dict: fell, diverged, t_sim, distance, velocity, stride length/duration, gait, cost, R/shift."""
+    j, j_vel, j_act = cost_terms(r.distance, r.t_sim, r.effort, objective)
+    g = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell)
+    out = {
+        "status": r.status,
+        "fell": bool(r.fell),
+        "diverged": bool(r.diverged),
+        "t_sim": round(r.t_sim, 6),
+        "t_max": objective.t_max,
+        "distance": r.distance,
+        "velocity": g.mean_velocity,
+        "v_mean_objective": r.distance / max(r.t_sim, 2.0),
+        "stride_length": g.stride_length,
+        "stride_duration": g.stride_duration,
+        "gait": g.gait_class,
+        "duty_factor_r": g.duty_factor_r,
+        "duty_factor_l": g.duty_factor_l,
+        "double_support": g.double_support,
+        "flight": g.flight,
+        "phase_lr": g.phase,
+        "n_strides": g.n_strides_r,
+        "cost": j,
+        "j_vel": j_vel,
+        "j_act": j_act,
+        "effort": r.effort,
+        "timestep": r.timestep,
+    }
+    kind = reference_kind(g.gait_class)
+    out["reference"] = kind
+    curves = gait.cycle_curves(r.time, r.coords, r.grf[:, 0, 1], g.analysed_strikes_r, body_weight=r.body_weight)
+    ref = gait.load_reference(kind)
+    for name, key in zip(CURVES, gait.CURVE_KEYS):
+        R, shift = (float("nan"), float("nan"))
+        if curves["n_cycles"] > 0 and np.all(np.isfinite(curves[key])):
+            R, shift = gait.max_xcorr(curves[key], ref[key])
+        out[f"R_{name}"] = R
+        out[f"shift_{name}"] = shift
+    return {k: _clean(float(v)) if isinstance(v, (float, np.floating)) else v for k, v in out.items()}
+
+
+def headline(s: dict) -> str:
+    """One line for people: 'falls at t = 3.20 s' or 'walk at 1.18 m/s', with J."""
+    if s["diverged"]:
+        what = f"diverged at t = {s['t_sim']:.2f} s"
+    elif s["fell"]:
+        what = f"falls at t = {s['t_sim']:.2f} s"
+    else:
+        v = s["velocity"]
+        what = f"{s['gait']} at {v:.2f} m/s" if v is not None else s["gait"]
+    return f"{what}  (J = {s['cost']:.2f})"
