@@ -75,11 +75,13 @@ def run_population(P, coords, velocities, *, t_end: float, effort_window, timest
     deterministic and independent of its shard, so results never depend on nthread.
     """
     parts = shards(P.shape[0], nthread)
+    C = np.broadcast_to(np.asarray(coords, float), (P.shape[0], 9))
+    V = np.broadcast_to(np.asarray(velocities, float), (P.shape[0], 9))
 
     def one(j_sl):
         j, sl = j_sl
         sim = simulator(sl.stop - sl.start, timestep, j)
-        sim.reset(P[sl], coords, velocities, t_end=t_end, effort_window=effort_window, record_dt=None)
+        sim.reset(P[sl], C[sl], V[sl], t_end=t_end, effort_window=effort_window, record_dt=None)
         return sim.run()
 
     if len(parts) == 1:

@@ -23,7 +23,8 @@ from .objective import effort_window as effort_window_of
 # Chosen from the convergence study in README ("Time step"): see reflexgait bench / tests/test_convergence.py.
 DEFAULT_TIMESTEP = 0.001  # s
 DEFAULT_RECORD_DT = 0.01  # s: one recorded sample per 10 ms (CSV, plots, playback)
-INIT_ITERATIONS = 8       # damped fixed-point iterations for the initial activation
+INIT_ITERATIONS = 100     # at most this many damped fixed-point iterations for the initial activation
+INIT_TOL = 1e-6           # stop when no activation changes more than this
 
 
 def default_threads() -> int:
@@ -79,10 +80,12 @@ class BatchResult:
 class BatchSimulator:
     """N simulations of H0918v3 with our muscles and the reflex controller, stepped together."""
 
-    def __init__(self, nsim: int, *, timestep: float = DEFAULT_TIMESTEP, nthread: int | None = None):
+    def __init__(self, nsim: int, *, timestep: float = DEFAULT_TIMESTEP, nthread: int | None = None,
+                 model: mujoco.MjModel | None = None):
+        """model: a variant of load_model() (e.g. without gravity, for tests); default the shipped MJCF."""
         if nsim < 1:
             raise ValueError(f"nsim = {nsim} must be >= 1")
-        self.model = load_model(timestep)
+        self.model = model if model is not None else load_model(timestep)
         self.dt = float(self.model.opt.timestep)
         self.lay: Layout = layout(self.model)
         if not (np.array_equal(self.lay.tendon_id, np.arange(N_MUSCLES))
@@ -177,7 +180,9 @@ class BatchSimulator:
         """Equilibrate the fibres at the initial pose and set the activation to the controller's own output.
 
         Damped fixed point a <- (a + u(L(a), F(a))) / 2 with undelayed signals (the delay lines start
-        filled with the initial signals), so the run starts near its own steady excitation.
+        filled with the initial signals), so the run starts near its own steady excitation; stops at
+        INIT_TOL or after INIT_ITERATIONS (strong positive force feedback may not settle: then the
+        last iterate is used).
         """
         a = np.full((self.nsim, N_MUSCLES), 0.01)
         lmt = np.ascontiguousarray(self.lmt)
@@ -187,7 +192,11 @@ class BatchSimulator:
             Ln = (self.L / self.mp.lopt).reshape(self.nsim, 2, N_PER_LEG)
             Fn = (F / self.mp.fmax).reshape(self.nsim, 2, N_PER_LEG)
             u = pathway.excitation_reference(self.params[:, None, :], Ln, Fn).reshape(self.nsim, N_MUSCLES)
-            a = np.clip(0.5 * (a + u), 0.01, 1.0)
+            a_new = np.clip(0.5 * (a + u), 0.01, 1.0)
+            done = np.max(np.abs(a_new - a)) < INIT_TOL
+            a = a_new
+            if done:
+                break
         equilibrate_batch(lmt, a, self.mp.fmax, self.mp.lopt, self.mp.lslack, self.width, self.L)
         self.force[:] = self._tendon_force(self.L)
         self.act[:] = a
