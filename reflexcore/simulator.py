@@ -15,7 +15,7 @@ from mujoco import batch as mjbatch
 
 from . import kernel, pathway
 from .model import Layout, coords_to_qpos, ground_corrected, layout, load_model, muscle_params
-from .muscle import curves_tendon, equilibrate_batch
+from .muscle import A_MIN, curves_tendon, equilibrate_batch
 from .names import MUSCLES, N_MUSCLES, N_PER_LEG
 from .objective import FALL_HEIGHT
 from .objective import effort_window as effort_window_of
@@ -23,8 +23,6 @@ from .objective import effort_window as effort_window_of
 # Chosen from the convergence study in README ("Time step"): see reflexgait bench / tests/test_convergence.py.
 DEFAULT_TIMESTEP = 0.001  # s
 DEFAULT_RECORD_DT = 0.01  # s: one recorded sample per 10 ms (CSV, plots, playback)
-INIT_ITERATIONS = 100     # at most this many damped fixed-point iterations for the initial activation
-INIT_TOL = 1e-6           # stop when no activation changes more than this
 
 
 def default_threads() -> int:
@@ -177,29 +175,17 @@ class BatchSimulator:
         return self.mp.fmax * curves_tendon((lt - self.mp.lslack) / self.mp.lslack)
 
     def _initial_activation(self) -> None:
-        """Equilibrate the fibres at the initial pose and set the activation to the controller's own output.
+        """Start relaxed: every muscle at the minimum activation 0.01, fibres in static equilibrium.
 
-        Damped fixed point a <- (a + u(L(a), F(a))) / 2 with undelayed signals (the delay lines start
-        filled with the initial signals), so the run starts near its own steady excitation; stops at
-        INIT_TOL or after INIT_ITERATIONS (strong positive force feedback may not settle: then the
-        last iterate is used).
+        SCONE's walking state carries no activations. Starting at the controller's own output instead
+        (a damped fixed point) gave impulsive first-step accelerations (1e4 rad/s^2 at the ankles) and a
+        start that did not converge in the time step; from rest the reflexes ramp the activations up
+        through the activation dynamics within the first delays.
         """
-        a = np.full((self.nsim, N_MUSCLES), 0.01)
+        self.act[:] = A_MIN
         lmt = np.ascontiguousarray(self.lmt)
-        for _ in range(INIT_ITERATIONS):
-            equilibrate_batch(lmt, a, self.mp.fmax, self.mp.lopt, self.mp.lslack, self.width, self.L)
-            F = self._tendon_force(self.L)
-            Ln = (self.L / self.mp.lopt).reshape(self.nsim, 2, N_PER_LEG)
-            Fn = (F / self.mp.fmax).reshape(self.nsim, 2, N_PER_LEG)
-            u = pathway.excitation_reference(self.params[:, None, :], Ln, Fn).reshape(self.nsim, N_MUSCLES)
-            a_new = np.clip(0.5 * (a + u), 0.01, 1.0)
-            done = np.max(np.abs(a_new - a)) < INIT_TOL
-            a = a_new
-            if done:
-                break
-        equilibrate_batch(lmt, a, self.mp.fmax, self.mp.lopt, self.mp.lslack, self.width, self.L)
+        equilibrate_batch(lmt, self.act, self.mp.fmax, self.mp.lopt, self.mp.lslack, self.width, self.L)
         self.force[:] = self._tendon_force(self.L)
-        self.act[:] = a
 
     # --- stepping ------------------------------------------------------------------------------
     def _kernel(self, first: bool) -> int:

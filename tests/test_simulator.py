@@ -56,9 +56,7 @@ def test_initial_state_is_muscle_equilibrium(preset):
     lt = sim.lmt[0] - L * cosa
     f_tendon = curves_tendon((lt - mp.lslack) / mp.lslack)
     assert np.max(np.abs(f_tendon - f_fibre * cosa)) < 1e-6
-    # and the initial activation is the controller's own excitation there (damped fixed point)
-    u = pathway.excitation_reference(preset.params, l.reshape(2, N_PER_LEG), (sim.force[0] / mp.fmax).reshape(2, N_PER_LEG))
-    assert np.max(np.abs(np.clip(u.reshape(-1), 0.01, 1) - a)) < 0.05
+    assert np.all(a == 0.01)  # muscles start relaxed (see BatchSimulator._initial_activation)
 
 
 def test_delay_lines_exact_to_one_step(preset):

@@ -1,0 +1,42 @@
+"""Time-step convergence of the full model: the study behind DEFAULT_TIMESTEP (README, 'Time step').
+
+The same 2-second motion (the walk_fwd preset) at dt and dt/4: joint angles within 0.5 degree and
+muscle forces within 2% of F_max over the span both simulations ran.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from reflexcore.names import COORDS, TRANSLATIONAL
+from reflexcore.preset import load_preset
+from reflexcore.simulator import DEFAULT_TIMESTEP, simulate
+
+ANGLES = [i for i, c in enumerate(COORDS) if c not in TRANSLATIONAL]
+
+
+def differences(dt: float, duration: float = 2.0):
+    p = load_preset("walk_fwd")
+    coarse = simulate(p.params, p.qpos_si(), p.qvel_si(), duration, timestep=dt)
+    fine = simulate(p.params, p.qpos_si(), p.qvel_si(), duration, timestep=dt / 4)
+    n = min(len(coarse.time), len(fine.time)) - 2   # drop the last samples around a fall
+    ang = np.degrees(np.abs(coarse.coords[:n, ANGLES] - fine.coords[:n, ANGLES])).max()
+    force = np.abs(coarse.force[:n] - fine.force[:n]).max()
+    return coarse, fine, ang, force
+
+
+@pytest.mark.slow
+def test_default_timestep_converged():
+    coarse, fine, ang, force = differences(DEFAULT_TIMESTEP)
+    assert coarse.status == fine.status
+    assert abs(coarse.t_sim - fine.t_sim) < 0.05  # the moment of a fall is the most sensitive event
+    assert ang < 0.5, f"joint angles differ by {ang:.3f} deg between dt and dt/4"
+    assert force < 0.02, f"muscle forces differ by {100 * force:.2f}% F_max between dt and dt/4"
+
+
+@pytest.mark.slow
+def test_error_shrinks_with_the_step():
+    """Halving the step (2 ms -> 1 ms, each against its dt/4) makes the force error smaller."""
+    *_, ang2, f2 = differences(0.002)
+    *_, ang1, f1 = differences(0.001)
+    assert f1 < f2
