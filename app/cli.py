@@ -134,6 +134,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"reflexgait {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # e.g. piped into `head`
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

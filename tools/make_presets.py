@@ -1,0 +1,74 @@
+"""Design the initial states of the five gait presets (Table S2 of the paper is not available).
+
+- walk_fwd: SCONE's InitStateH0918Gait10 walking state (presets/walk_fwd.toml).
+- walk_bkw: the same pose with every velocity reversed: a forward stride played backwards is a
+  backward stride (time reversal), so the start already moves the way the gait should.
+- hop_fwd / hop_bkw: both legs in the same pose (in phase), knees and hips flexed for take-off,
+  trunk leaning into the direction of travel, horizontal velocity +-1.2 m/s.
+- run: a mid-stance running pose (stance leg slightly flexed, swing leg knee flexed ~90 deg),
+  trunk forward, 3.0 m/s.
+All start from the same initial mean of the 71 parameters (the paper's protocol); optimisation
+(tools/staged_search.py) then replaces `params` and records its provenance in `meta`.
+Run: python tools/make_presets.py  (writes presets/{walk_bkw,hop_fwd,hop_bkw,run}.toml if missing).
+"""
+from __future__ import annotations
+
+import dataclasses
+import sys
+
+from reflexcore.preset import Objective, load_preset, preset_path, save_preset
+
+TABLE3 = {  # PAPER.md section 4, Table 3
+    "walk_fwd": Objective(w_vel=100, v_tgt=1.2, sv=0, w_act=1000, t_max=30),
+    "walk_bkw": Objective(w_vel=100, v_tgt=-1.2, sv=0, w_act=1000, t_max=30),
+    "hop_fwd": Objective(w_vel=100, v_tgt=None, sv=1, w_act=0, t_max=30),
+    "hop_bkw": Objective(w_vel=100, v_tgt=None, sv=-1, w_act=0, t_max=30),
+    "run": Objective(w_vel=100, v_tgt=None, sv=1, w_act=0, t_max=30),
+}
+
+
+def hop(direction: int) -> tuple[dict, dict]:
+    lean = -15.0 if direction > 0 else 0.0
+    leg = {"hip_flexion": 25.0, "knee_angle": -40.0, "ankle_angle": 10.0}
+    pos = {"pelvis_tilt": lean, "pelvis_tx": 0.0, "pelvis_ty": 0.86}
+    vel = {"pelvis_tilt": 0.0, "pelvis_tx": 1.2 * direction, "pelvis_ty": 0.0}
+    for s in "rl":
+        for j, v in leg.items():
+            pos[f"{j}_{s}"] = v
+            vel[f"{j}_{s}"] = 0.0
+    return pos, vel
+
+
+def run_state() -> tuple[dict, dict]:
+    pos = {"pelvis_tilt": -10.0, "pelvis_tx": 0.0, "pelvis_ty": 0.92,
+           "hip_flexion_r": 20.0, "knee_angle_r": -20.0, "ankle_angle_r": 5.0,
+           "hip_flexion_l": 0.0, "knee_angle_l": -90.0, "ankle_angle_l": -10.0}
+    vel = {"pelvis_tilt": 0.0, "pelvis_tx": 3.0, "pelvis_ty": 0.3,
+           "hip_flexion_r": -300.0, "knee_angle_r": 0.0, "ankle_angle_r": 0.0,
+           "hip_flexion_l": 400.0, "knee_angle_l": 0.0, "ankle_angle_l": 100.0}
+    return pos, vel
+
+
+def main() -> int:
+    walk = load_preset("walk_fwd")
+    designs = {
+        "walk_bkw": (dict(walk.init_positions), {k: -v for k, v in walk.init_velocities.items()},
+                     "Walk Bkw objective; SCONE's walking pose with all velocities reversed (time reversal)."),
+        "hop_fwd": (*hop(+1), "Hop Fwd objective (maximise forward speed); both legs in phase, crouched, 1.2 m/s."),
+        "hop_bkw": (*hop(-1), "Hop Bkw objective (maximise backward speed); both legs in phase, crouched, -1.2 m/s."),
+        "run": (*run_state(), "Run objective (maximise forward speed, as Hop Fwd); mid-stance running pose at 3 m/s."),
+    }
+    for name, (pos, vel, text) in designs.items():
+        if preset_path(name).exists():
+            print(f"{name}: exists, kept")
+            continue
+        p = dataclasses.replace(walk, name=name, description=text + " Parameters: the shared initial mean, not optimised yet.",
+                                init_positions=pos, init_velocities=vel, objective=TABLE3[name],
+                                meta={"initial_state": "tools/make_presets.py"})
+        save_preset(p)
+        print(f"{name}: written")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
