@@ -1,0 +1,108 @@
+"""`reflexgait report`: Table 1/2 rows measured from the presets, and figures like the paper's Figs. 2-3."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from reflexcore import gait
+from reflexcore.names import MUSCLE_BASES
+from reflexcore.pathway import KEY_OF_BASE
+from reflexcore.preset import list_presets, load_preset
+from reflexcore.simulator import simulate
+from reflexcore.summary import summarize
+
+PAPER_TABLE1 = {  # PAPER.md section 6: velocity (m/s), stride length (m), stride duration (s)
+    "walk_fwd": (1.20, 1.11, 0.92), "walk_bkw": (-1.21, -0.83, 0.69), "hop_fwd": (1.22, 0.54, 0.44),
+    "hop_bkw": (-1.39, -0.54, 0.38), "run": (3.42, 1.94, 0.57),
+}
+CURVE_LABELS = {"hip_deg": "hip flexion (deg)", "knee_deg": "knee flexion (deg)",
+                "ankle_deg": "ankle dorsiflexion (deg)", "grf_y_bw": "vertical GRF (BW)"}
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("report", help="Table 1/2 rows and gait-cycle figures for the presets")
+    p.add_argument("presets", nargs="*", help="preset names or files (default: all shipped presets)")
+    p.add_argument("--out", default="report", help="folder for the PNG figures and report.json (default: report/)")
+    p.add_argument("--duration", type=float, default=None, help="simulated time (s); default each preset's t_max")
+    p.set_defaults(func=run)
+
+
+def cycle_activations(r, strikes, n=51) -> np.ndarray:
+    """(n, 9) mean right-leg activation over the gait cycle."""
+    pct = np.linspace(0, 1, n)
+    cycles = list(zip(strikes[:-1], strikes[1:]))
+    if not cycles:
+        return np.full((n, 9), np.nan)
+    return np.mean([[np.interp(a + pct * (b - a), r.time, r.activation[:, j]) for j in range(9)] for a, b in cycles],
+                   axis=0).T
+
+
+def figure(name: str, r, s: dict, out: Path) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    g = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell)
+    curves = gait.cycle_curves(r.time, r.coords, r.grf[:, 0, 1], g.analysed_strikes_r, body_weight=r.body_weight)
+    ref = gait.load_reference(s["reference"])
+    acts = cycle_activations(r, np.asarray(g.analysed_strikes_r))
+    fig, axes = plt.subplots(2, 4, figsize=(15, 6.5), constrained_layout=True)
+    for ax, (key, label), tag in zip(axes[0], CURVE_LABELS.items(), ("hip", "knee", "ankle", "grf")):
+        ax.plot(ref["cycle_pct"], ref[key], color="0.6", lw=6, alpha=0.6, label=f"human ({s['reference']})")
+        ax.plot(curves["cycle_pct"], curves[key], color="C3", lw=2, label="model")
+        R = s.get(f"R_{tag}")
+        ax.set_title(f"{label}\nR = {R:.2f}, shift {s.get(f'shift_{tag}'):.0f}%" if R is not None else label)
+        ax.set_xlabel("gait cycle (%)")
+    axes[0, 0].legend(loc="best", fontsize=8)
+    for j, base in enumerate(MUSCLE_BASES):
+        ax = axes[1, j % 4] if j < 8 else axes[1, 3]
+        ax.plot(curves["cycle_pct"], acts[:, j], lw=1.8, label=KEY_OF_BASE[base])
+    for ax in axes[1]:
+        ax.set_ylim(0, 1.02)
+        ax.set_xlabel("gait cycle (%)")
+        ax.set_ylabel("activation")
+        ax.legend(fontsize=8, ncol=2)
+    v = s["velocity"]
+    fig.suptitle(f"{name}: {s['gait']}, {'fell at %.2f s' % s['t_sim'] if s['fell'] else 'no fall in %.0f s' % s['t_sim']}, "
+                 f"v = {v:.2f} m/s, {curves['n_cycles']} cycles averaged (right leg)" if v is not None else name)
+    path = out / f"{name}_cycle.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def fmt(v, spec=".2f") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def run(args) -> int:
+    names = args.presets or list_presets()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for name in names:
+        p = load_preset(name)
+        import dataclasses
+        obj = p.objective if args.duration is None else dataclasses.replace(p.objective, t_max=args.duration)
+        r = simulate(p.params, p.qpos_si(), p.qvel_si(), obj.t_max)
+        s = summarize(r, obj)
+        s["figure"] = str(figure(p.name, r, s, out))
+        rows.append((p.name, s))
+    print("Table 1 (measured; paper's value in brackets)")
+    print(f"| preset | fell | gait | velocity (m/s) | stride length (m) | stride duration (s) | J |")
+    print("|---|---|---|---|---|---|---|")
+    for name, s in rows:
+        pv, pl, pd = PAPER_TABLE1.get(name, (None, None, None))
+        print(f"| {name} | {'at %.2f s' % s['t_sim'] if s['fell'] else 'no'} | {s['gait']} | {fmt(s['velocity'])} ({fmt(pv)}) | "
+              f"{fmt(s['stride_length'])} ({fmt(pl)}) | {fmt(s['stride_duration'])} ({fmt(pd)}) | {fmt(s['cost'])} |")
+    print("\nTable 2 (max cross-correlation R against human curves, shift in % of cycle)")
+    print("| preset | reference | hip R | knee R | ankle R | vertical GRF R |")
+    print("|---|---|---|---|---|---|")
+    for name, s in rows:
+        cells = [f"{fmt(s[f'R_{c}'])} ({fmt(s[f'shift_{c}'], '.0f')}%)" for c in ("hip", "knee", "ankle", "grf")]
+        print(f"| {name} | {s['reference']} | " + " | ".join(cells) + " |")
+    (out / "report.json").write_text(json.dumps({n: s for n, s in rows}, indent=1))
+    print(f"\nfigures and report.json in {out}/")
+    return 0
