@@ -108,7 +108,7 @@ def run_bench(preset: str | Preset = "walk_fwd", *, timestep: float = DEFAULT_TI
         "batch_us_per_sim_step": round(batch_us, 3),
         "batch_core_us_per_sim_step": round(core_us, 3),
         "core_time_ratio_to_bare": round(core_us / bare, 3),
-        "realtime_factor_per_core": round(timestep / (core_us * 1e-6), 1),
+        "realtime_factor_per_core": round(timestep / (core_us * 1e-6), 2),
     }
     if generation:
         say("one CMA-ES generation (popsize 16, 10 s simulations)")

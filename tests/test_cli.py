@@ -1,0 +1,106 @@
+"""`reflexgait simulate` and `bench` end to end through the console entry point."""
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from reflexcore.names import COORDS, MUSCLES
+
+
+def cli(*args, check=True):
+    r = subprocess.run([sys.executable, "-m", "app", *args], capture_output=True, text=True, timeout=600)
+    if check and r.returncode != 0:
+        raise AssertionError(f"exit {r.returncode}: {r.stderr}")
+    return r
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    d = tmp_path_factory.mktemp("sim")
+    r = cli("simulate", "walk_fwd", "--duration", "2", "--json", "--csv", str(d / "run.csv"), "--rrd", str(d / "run.rrd"))
+    return json.loads(r.stdout), d
+
+
+def test_simulate_json_summary(simulated):
+    s, _ = simulated
+    for key in ("fell", "diverged", "t_sim", "distance", "velocity", "stride_length", "stride_duration", "gait", "cost",
+                "R_hip", "shift_hip", "R_knee", "R_ankle", "R_grf"):
+        assert key in s
+    assert s["preset"] == "walk_fwd" and s["t_max"] == 2.0
+    assert s["fell"] and s["gait"] == "fall" and 0 < s["t_sim"] < 2.0  # the unoptimised starting mean falls
+    # J recomputed from the summary's own numbers (sv = 0 formula; effort window starts at 2/3 s)
+    v = s["distance"] / max(s["t_sim"], 2.0)
+    j_act = s["effort"] / max(abs(s["distance"]), 1e-3)
+    assert s["cost"] == pytest.approx(100 * (abs(1 - v / 1.2) + 1 - s["t_sim"] / 2.0) + 1000 * j_act, rel=1e-9)
+
+
+def test_simulate_is_deterministic(simulated):
+    s, _ = simulated
+    again = json.loads(cli("simulate", "walk_fwd", "--duration", "2", "--json").stdout)
+    assert again == s
+
+
+def test_csv_columns_and_rows(simulated):
+    s, d = simulated
+    with open(d / "run.csv") as fh:
+        rows = list(csv.reader(fh))
+    header = rows[0]
+    assert header[:10] == ["time", *COORDS]
+    assert header[10:14] == ["grf_r_x", "grf_r_y", "grf_l_x", "grf_l_y"]
+    assert header[14:18] == [f"{MUSCLES[0]}.{k}" for k in ("excitation", "activation", "length", "force")]
+    assert len(header) == 14 + 4 * 18
+    data = np.array(rows[1:], float)
+    assert np.allclose(np.diff(data[:, 0]), 0.01)               # one row per 10 ms
+    assert data[-1, 0] == pytest.approx(s["t_sim"], abs=0.01)
+    hip = data[:, header.index("hip_flexion_r")]
+    assert np.max(np.abs(hip)) > 5                                # degrees, not radians
+    grf = data[:, header.index("grf_r_y")] + data[:, header.index("grf_l_y")]
+    assert 0.5 < np.mean(grf[:40]) < 2.0                          # body weights, standing-ish start
+    act = data[:, [header.index(f"{m}.activation") for m in MUSCLES]]
+    assert act.min() >= 0.01 - 1e-9 and act.max() <= 1.0
+
+
+def test_rrd_has_signals_and_blueprint(simulated):
+    from rerun.chunk import RrdReader
+    _, d = simulated
+    rd = RrdReader(str(d / "run.rrd"))
+    summary = rd.store().summary()
+    for entity in ("/activation/soleus_r", "/fiber_length/vasti_l", "/force/tib_ant_r", "/grf/r_y", "/joint_angle/knee_angle_r"):
+        assert entity in summary
+    assert "sim_time" in summary
+    assert len(rd.blueprints()) == 1
+
+
+@pytest.mark.parametrize("args, needle", [
+    (("simulate", "no_such_preset"), "unknown preset"),
+    (("simulate", "/nonexistent/file.toml"), "file.toml"),
+    (("simulate", "walk_fwd", "--duration", "-3"), "--duration"),
+])
+def test_bad_input_exits_2_with_one_line(args, needle):
+    r = cli(*args, check=False)
+    assert r.returncode == 2
+    assert needle in r.stderr
+    assert r.stdout == ""
+
+
+def test_bad_toml_names_the_line(tmp_path):
+    f = tmp_path / "bad.toml"
+    f.write_text("name = 'x'\n[params\n")
+    r = cli("simulate", str(f), check=False)
+    assert r.returncode == 2 and "bad.toml" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_bench_json(tmp_path):
+    out = tmp_path / "bench.json"
+    cli("bench", "--batch-size", "4", "--steps", "50", "--repeats", "1", "--no-generation", "--json", str(out))
+    b = json.loads(out.read_text())
+    for key in ("timestep", "bare_us_per_step", "full_us_per_step", "batch_size", "batch_threads",
+                "batch_us_per_sim_step", "realtime_factor_per_core"):
+        assert key in b and b[key] > 0
+    assert b["batch_size"] == 4
+    assert b["realtime_factor_per_core"] == pytest.approx(b["timestep"] / (b["batch_us_per_sim_step"] * b["batch_threads"] * 1e-6), rel=0.02)
