@@ -1,82 +1,113 @@
-"""Staged CMA-ES search for a gait (exploration driver; FEASIBILITY.md's recipe).
+"""Staged CMA-ES gait search on top of reflexcore.optimize (FEASIBILITY.md's recipe).
 
-Stage 1 optimises speed/survival without the effort term on a short t_max, lengthening t_max once
-the best candidate survives it; the final stage uses the preset's full objective.
-Usage: python tools/staged_search.py PRESET OUT.toml [--seed S] [--threads N] [--hours H]
+Stages lengthen t_max (default 3, 6, 12, 20, 30 s) with the effort term off (w_act = 0); a stage
+ends when the best candidate so far survives the stage's t_max at >= 60% of the target speed
+(sv = 0) or >= 0.6 m/s in the right direction (sv = +-1), or after --stage-generations. A final
+stage runs the preset's full objective (effort on) for --final-generations. Every stage is a
+checkpointed `optimize()` run: re-running the same command continues where it stopped. The result
+is written as a preset with the whole stage history in [meta.search].
+
+Usage: python tools/staged_search.py PRESET OUT.toml [--seed S] [--workers N] [--hours H] [--workdir D]
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import pickle
+import json
+import shlex
 import sys
+import threading
 import time
 from pathlib import Path
 
-import cma
 import numpy as np
 
-from reflexcore import pathway
 from reflexcore.evaluate import evaluate_batch
+from reflexcore.optimize import OptimizeSettings, optimize
 from reflexcore.preset import load_preset, save_preset
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser()
+def good_enough(preset, params, t_max: float, workers: int) -> tuple[bool, float, float]:
+    """(passes, t_sim, velocity) of params under the stage objective: survives t_max at speed."""
+    ev = evaluate_batch(params[None, :], preset, nthread=1)
+    t_sim, v = float(ev.t_sim[0]), float(ev.distance[0]) / t_max
+    obj = preset.objective
+    sign, need = (np.sign(obj.v_tgt), 0.6 * abs(obj.v_tgt)) if obj.sv == 0 else (obj.sv, 0.6)
+    return bool(t_sim >= t_max - 1e-6 and sign * v >= need), t_sim, v
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("preset")
     ap.add_argument("out")
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--hours", type=float, default=1.0)
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--hours", type=float, default=1.0, help="wall-time budget of this call")
     ap.add_argument("--sigma", type=float, default=0.2)
-    ap.add_argument("--popsize", type=int, default=16)
+    ap.add_argument("--popsize", type=int, default=None)
     ap.add_argument("--stages", default="3,6,12,20,30")
-    ap.add_argument("--no-effort-until", type=float, default=30.0, help="t_max at which w_act switches on")
+    ap.add_argument("--stage-generations", type=int, default=3000)
+    ap.add_argument("--final-generations", type=int, default=500)
+    ap.add_argument("--workdir", default=None, help="checkpoints (default: OUT's folder /search-<preset>-s<seed>)")
     a = ap.parse_args(argv)
-    preset = load_preset(a.preset)
+    start = load_preset(a.preset)
+    out = Path(a.out)
+    work = Path(a.workdir or out.parent / f"search-{start.name}-s{a.seed}")
+    work.mkdir(parents=True, exist_ok=True)
+    status_file = work / "stages.json"
+    done = json.loads(status_file.read_text()) if status_file.exists() else []
+    t_end = time.time() + a.hours * 3600
     stages = [float(x) for x in a.stages.split(",")]
-    stage = 0
-    obj0 = preset.objective
-    t0 = time.time()
-    x0 = preset.params.copy()
-    es = cma.CMAEvolutionStrategy(x0, a.sigma, {"bounds": [pathway.LOWER.tolist(), pathway.UPPER.tolist()],
-                                               "popsize": a.popsize, "seed": a.seed, "verbose": -9})
-    best = (np.inf, x0, None)
-    gen = 0
-    log = open(a.out + ".log", "a")
-    while time.time() - t0 < a.hours * 3600:
-        t_max = stages[stage]
-        effort_on = t_max >= a.no_effort_until
-        obj = dataclasses.replace(obj0, t_max=t_max, w_act=obj0.w_act if effort_on else 0.0)
-        p = dataclasses.replace(preset, objective=obj)
-        X = np.array(es.ask())
-        X = np.clip(X, pathway.LOWER, pathway.UPPER)
-        ev = evaluate_batch(X, p, nthread=a.threads)
-        es.tell(list(X), list(ev.cost))
-        gen += 1
-        i = int(np.argmin(ev.cost))
-        msg = (f"gen {gen} stage t_max={t_max} eff={effort_on} best {ev.cost[i]:.3f} t_sim {ev.t_sim[i]:.2f} "
-               f"d {ev.distance[i]:.2f} median {np.median(ev.cost):.3f} sigma {es.sigma:.3f} wall {time.time()-t0:.0f}")
-        print(msg, file=log, flush=True)
-        if gen % 10 == 0:
-            print(msg, flush=True)
-        if ev.cost[i] < best[0] or best[2] != (t_max, effort_on):
-            best = (ev.cost[i], X[i].copy(), (t_max, effort_on))
-            out = dataclasses.replace(preset, params=X[i].copy(), meta={**preset.meta, "search": {
-                "tool": "tools/staged_search.py", "seed": a.seed, "generation": gen, "stage_t_max": t_max,
-                "effort": effort_on, "J_stage": float(ev.cost[i]), "t_sim": float(ev.t_sim[i]),
-                "distance": float(ev.distance[i]), "wall_s": round(time.time() - t0, 1)}})
-            save_preset(out, a.out)
-        # advance a stage when the best of this generation survives the whole stage
-        v = ev.distance[i] / t_max
-        v_need = 0.6 * abs(obj0.v_tgt) if obj0.sv == 0 else 0.6
-        sign = np.sign(obj0.v_tgt) if obj0.sv == 0 else obj0.sv
-        if ev.t_sim[i] >= t_max - 1e-6 and sign * v >= v_need and stage + 1 < len(stages):
-            stage += 1
-            best = (np.inf, X[i].copy(), None)
-            print(f"--> stage {stage}: t_max {stages[stage]}", file=log, flush=True)
-            es = cma.CMAEvolutionStrategy(X[i], max(es.sigma, 0.05), {"bounds": [pathway.LOWER.tolist(), pathway.UPPER.tolist()],
-                                                                    "popsize": a.popsize, "seed": a.seed + stage, "verbose": -9})
+    plan = [(t, False) for t in stages] + [(stages[-1], True)]
+    params = np.array(done[-1]["params"]) if done else start.params.copy()
+    for k, (t_max, effort) in enumerate(plan):
+        if k < len(done):
+            continue
+        obj = start.objective if effort else dataclasses.replace(start.objective, w_act=0.0)
+        stage_preset = dataclasses.replace(start, params=params, objective=dataclasses.replace(obj, t_max=t_max))
+        settings = OptimizeSettings(generations=a.final_generations if effort else a.stage_generations,
+                                    seed=a.seed + k, sigma=a.sigma if k == 0 else 0.1, popsize=a.popsize,
+                                    workers=a.workers, wall_time=max(1.0, t_end - time.time()))
+        stop = threading.Event()
+        reached = {}
+
+        def progress(ev, _p=stage_preset, _t=t_max, _eff=effort):
+            if ev.get("done") or ev["generation"] % 5:
+                return
+            if _eff:
+                print(f"[stage {k} full objective] gen {ev['generation']} best {ev['best']:.3f} sigma {ev['sigma']:.3f}", flush=True)
+                return
+            ok, t_sim, v = good_enough(_p, np.asarray(ev["best_params"]), _t, a.workers)
+            print(f"[stage {k} t_max={_t:g}] gen {ev['generation']} best {ev['best']:.3f} "
+                  f"t_sim {t_sim:.2f} v {v:.2f} sigma {ev['sigma']:.3f}", flush=True)
+            if ok:
+                reached.update(generation=ev["generation"], t_sim=t_sim, v=v)
+                stop.set()
+
+        ckpt = work / f"stage{k}.ckpt"
+        res = optimize(stage_preset, settings, checkpoint=ckpt, resume=ckpt.exists(),
+                       log_csv=work / f"stage{k}.csv", progress=progress, stop_event=stop)
+        params = res.best_params
+        record = {"stage": k, "t_max": t_max, "effort": effort, "seed": settings.seed, "J": res.best_cost,
+                  "generations": res.generations, "evaluations": res.evaluations, "wall_s": round(res.wall_s, 1),
+                  "stop": "criterion" if reached else res.stop_reason, "params": params.tolist()}
+        finished = bool(reached) or effort or res.stop_reason in ("generations", "converged")
+        _, t_sim, v = good_enough(stage_preset, params, t_max, a.workers)
+        record.update(t_sim=t_sim, velocity=v)
+        history = [{kk: vv for kk, vv in r.items() if kk != "params"} for r in done + [record]]
+        cmd = "python tools/staged_search.py " + " ".join(shlex.quote(x) for x in (argv or sys.argv[1:]))
+        meta = {**start.meta, "search": {"command": cmd, "seed": a.seed, "stages": history,
+                                         "generations": int(sum(r["generations"] for r in history)),
+                                         "evaluations": int(sum(r["evaluations"] for r in history)),
+                                         "wall_s": round(sum(r["wall_s"] for r in history), 1),
+                                         "J_final_stage": res.best_cost}}
+        save_preset(dataclasses.replace(start, params=params, meta=meta), out)
+        print(f"stage {k} ({t_max:g} s, effort {'on' if effort else 'off'}): J {res.best_cost:.3f} t_sim {t_sim:.2f} "
+              f"v {v:.2f} after {res.generations} generations; wrote {out}", flush=True)
+        if not finished:  # wall time used up: the checkpoint continues this stage next time
+            return 0
+        done.append(record)
+        status_file.write_text(json.dumps(done))
     return 0
 
 
