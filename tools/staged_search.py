@@ -7,6 +7,10 @@ stage runs the preset's full objective (effort on) for --final-generations. Ever
 checkpointed `optimize()` run: re-running the same command continues where it stopped. The result
 is written as a preset with the whole stage history in [meta.search].
 
+For the speed objectives of hopping and running (sv = +-1: J = -+d/t_max), a candidate that lunges
+and falls beats one that survives standing, so their lengthening stages can use the target-speed
+objective instead (--early-v-tgt), which rewards survival at speed.
+
 Usage: python tools/staged_search.py PRESET OUT.toml [--seed S] [--workers N] [--hours H] [--workdir D]
 """
 from __future__ import annotations
@@ -49,6 +53,9 @@ def main(argv=None) -> int:
     ap.add_argument("--stage-generations", type=int, default=3000)
     ap.add_argument("--final-generations", type=int, default=500)
     ap.add_argument("--workdir", default=None, help="checkpoints (default: OUT's folder /search-<preset>-s<seed>)")
+    ap.add_argument("--early-v-tgt", type=float, default=None,
+                    help="for sv = +-1 presets: run the lengthening stages with the target-speed objective "
+                         "(sv = 0, this v_tgt), which rewards survival; the final stage uses the preset's objective")
     a = ap.parse_args(argv)
     start = load_preset(a.preset)
     out = Path(a.out)
@@ -64,6 +71,8 @@ def main(argv=None) -> int:
         if k < len(done):
             continue
         obj = start.objective if effort else dataclasses.replace(start.objective, w_act=0.0)
+        if not effort and a.early_v_tgt is not None and start.objective.sv != 0:
+            obj = dataclasses.replace(obj, sv=0, v_tgt=a.early_v_tgt)
         stage_preset = dataclasses.replace(start, params=params, objective=dataclasses.replace(obj, t_max=t_max))
         settings = OptimizeSettings(generations=a.final_generations if effort else a.stage_generations,
                                     seed=a.seed + k, sigma=a.sigma if k == 0 else 0.1, popsize=a.popsize,
