@@ -1,8 +1,8 @@
 """Staged CMA-ES gait search on top of reflexcore.optimize (FEASIBILITY.md's recipe).
 
 Stages lengthen t_max (default 3, 6, 12, 20, 30 s) with the effort term off (w_act = 0); a stage
-ends when the best candidate so far survives the stage's t_max at >= 60% of the target speed
-(sv = 0) or >= 0.6 m/s in the right direction (sv = +-1), or after --stage-generations. A final
+ends when the best candidate so far survives the stage's t_max at >= 50% of the target speed
+(sv = 0) or >= 0.5 m/s in the right direction (sv = +-1; --speed-fraction), or after --stage-generations. A final
 stage runs the preset's full objective (effort on) for --final-generations. Every stage is a
 checkpointed `optimize()` run: re-running the same command continues where it stopped. The result
 is written as a preset with the whole stage history in [meta.search].
@@ -31,12 +31,13 @@ from reflexcore.optimize import OptimizeSettings, optimize
 from reflexcore.preset import load_preset, save_preset
 
 
-def good_enough(preset, params, t_max: float, workers: int) -> tuple[bool, float, float]:
-    """(passes, t_sim, velocity) of params under the stage objective: survives t_max at speed."""
+def good_enough(preset, params, t_max: float, fraction: float) -> tuple[bool, float, float]:
+    """(passes, t_sim, velocity) of params under the stage objective: survives t_max at speed
+    (>= fraction of the target speed for sv = 0, >= fraction m/s in the right direction for sv = +-1)."""
     ev = evaluate_batch(params[None, :], preset, nthread=1)
     t_sim, v = float(ev.t_sim[0]), float(ev.distance[0]) / t_max
     obj = preset.objective
-    sign, need = (np.sign(obj.v_tgt), 0.6 * abs(obj.v_tgt)) if obj.sv == 0 else (obj.sv, 0.6)
+    sign, need = (np.sign(obj.v_tgt), fraction * abs(obj.v_tgt)) if obj.sv == 0 else (obj.sv, fraction)
     return bool(t_sim >= t_max - 1e-6 and sign * v >= need), t_sim, v
 
 
@@ -53,6 +54,7 @@ def main(argv=None) -> int:
     ap.add_argument("--stage-generations", type=int, default=3000)
     ap.add_argument("--final-generations", type=int, default=500)
     ap.add_argument("--workdir", default=None, help="checkpoints (default: OUT's folder /search-<preset>-s<seed>)")
+    ap.add_argument("--speed-fraction", type=float, default=0.5, help="stage criterion, see good_enough()")
     ap.add_argument("--early-v-tgt", type=float, default=None,
                     help="for sv = +-1 presets: run the lengthening stages with the target-speed objective "
                          "(sv = 0, this v_tgt), which rewards survival; the final stage uses the preset's objective")
@@ -86,7 +88,7 @@ def main(argv=None) -> int:
             if _eff:
                 print(f"[stage {k} full objective] gen {ev['generation']} best {ev['best']:.3f} sigma {ev['sigma']:.3f}", flush=True)
                 return
-            ok, t_sim, v = good_enough(_p, np.asarray(ev["best_params"]), _t, a.workers)
+            ok, t_sim, v = good_enough(_p, np.asarray(ev["best_params"]), _t, a.speed_fraction)
             print(f"[stage {k} t_max={_t:g}] gen {ev['generation']} best {ev['best']:.3f} "
                   f"t_sim {t_sim:.2f} v {v:.2f} sigma {ev['sigma']:.3f}", flush=True)
             if ok:
@@ -101,7 +103,7 @@ def main(argv=None) -> int:
                   "generations": res.generations, "evaluations": res.evaluations, "wall_s": round(res.wall_s, 1),
                   "stop": "criterion" if reached else res.stop_reason, "params": params.tolist()}
         finished = bool(reached) or effort or res.stop_reason in ("generations", "converged")
-        _, t_sim, v = good_enough(stage_preset, params, t_max, a.workers)
+        _, t_sim, v = good_enough(stage_preset, params, t_max, a.speed_fraction)
         record.update(t_sim=t_sim, velocity=v)
         history = [{kk: vv for kk, vv in r.items() if kk != "params"} for r in done + [record]]
         cmd = "python tools/staged_search.py " + " ".join(shlex.quote(x) for x in (argv or sys.argv[1:]))
