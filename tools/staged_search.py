@@ -54,6 +54,7 @@ def main(argv=None) -> int:
     ap.add_argument("--stage-generations", type=int, default=3000)
     ap.add_argument("--final-generations", type=int, default=500)
     ap.add_argument("--workdir", default=None, help="checkpoints (default: OUT's folder /search-<preset>-s<seed>)")
+    ap.add_argument("--window", type=int, default=200, help="generations of the convergence rule per stage")
     ap.add_argument("--speed-fraction", type=float, default=0.5, help="stage criterion, see good_enough()")
     ap.add_argument("--early-v-tgt", type=float, default=None,
                     help="for sv = +-1 presets: run the lengthening stages with the target-speed objective "
@@ -75,50 +76,61 @@ def main(argv=None) -> int:
         obj = start.objective if effort else dataclasses.replace(start.objective, w_act=0.0)
         if not effort and a.early_v_tgt is not None and start.objective.sv != 0:
             obj = dataclasses.replace(obj, sv=0, v_tgt=a.early_v_tgt)
-        stage_preset = dataclasses.replace(start, params=params, objective=dataclasses.replace(obj, t_max=t_max))
-        settings = OptimizeSettings(generations=a.final_generations if effort else a.stage_generations,
-                                    seed=a.seed + k, sigma=a.sigma if k == 0 else 0.1, popsize=a.popsize,
-                                    workers=a.workers, wall_time=max(1.0, t_end - time.time()))
-        stop = threading.Event()
-        reached = {}
+        # continue the latest attempt of this stage if an earlier call left checkpoints
+        attempt = max([int(c.suffixes[0][1:]) for c in work.glob(f"stage{k}.*.ckpt")], default=0)
+        while True:  # a stage that converges short of its criterion restarts from its best (new seed)
+            stage_preset = dataclasses.replace(start, params=params, objective=dataclasses.replace(obj, t_max=t_max))
+            settings = OptimizeSettings(generations=a.final_generations if effort else a.stage_generations,
+                                        seed=a.seed + 100 * attempt + k, sigma=a.sigma if k + attempt == 0 else 0.1,
+                                        popsize=a.popsize, workers=a.workers, wall_time=max(1.0, t_end - time.time()),
+                                        window=a.window)
+            stop = threading.Event()
+            reached = {}
 
-        def progress(ev, _p=stage_preset, _t=t_max, _eff=effort):
-            if ev.get("done") or ev["generation"] % 5:
-                return
-            if _eff:
-                print(f"[stage {k} full objective] gen {ev['generation']} best {ev['best']:.3f} sigma {ev['sigma']:.3f}", flush=True)
-                return
-            ok, t_sim, v = good_enough(_p, np.asarray(ev["best_params"]), _t, a.speed_fraction)
-            print(f"[stage {k} t_max={_t:g}] gen {ev['generation']} best {ev['best']:.3f} "
-                  f"t_sim {t_sim:.2f} v {v:.2f} sigma {ev['sigma']:.3f}", flush=True)
-            if ok:
-                reached.update(generation=ev["generation"], t_sim=t_sim, v=v)
-                stop.set()
+            def progress(ev, _p=stage_preset, _t=t_max, _eff=effort):
+                if ev.get("done") or ev["generation"] % 5:
+                    return
+                if _eff:
+                    print(f"[stage {k} full objective] gen {ev['generation']} best {ev['best']:.3f} sigma {ev['sigma']:.3f}", flush=True)
+                    return
+                ok, t_sim, v = good_enough(_p, np.asarray(ev["best_params"]), _t, a.speed_fraction)
+                print(f"[stage {k}.{attempt} t_max={_t:g}] gen {ev['generation']} best {ev['best']:.3f} "
+                      f"t_sim {t_sim:.2f} v {v:.2f} sigma {ev['sigma']:.3f}", flush=True)
+                if ok:
+                    reached.update(generation=ev["generation"], t_sim=t_sim, v=v)
+                    stop.set()
 
-        ckpt = work / f"stage{k}.ckpt"
-        res = optimize(stage_preset, settings, checkpoint=ckpt, resume=ckpt.exists(),
-                       log_csv=work / f"stage{k}.csv", progress=progress, stop_event=stop)
-        params = res.best_params
-        record = {"stage": k, "t_max": t_max, "effort": effort, "seed": settings.seed, "J": res.best_cost,
-                  "generations": res.generations, "evaluations": res.evaluations, "wall_s": round(res.wall_s, 1),
-                  "stop": "criterion" if reached else res.stop_reason, "params": params.tolist()}
-        finished = bool(reached) or effort or res.stop_reason in ("generations", "converged")
-        _, t_sim, v = good_enough(stage_preset, params, t_max, a.speed_fraction)
-        record.update(t_sim=t_sim, velocity=v)
-        history = [{kk: vv for kk, vv in r.items() if kk != "params"} for r in done + [record]]
-        cmd = "python tools/staged_search.py " + " ".join(shlex.quote(x) for x in (argv or sys.argv[1:]))
-        meta = {**start.meta, "search": {"command": cmd, "seed": a.seed, "stages": history,
-                                         "generations": int(sum(r["generations"] for r in history)),
-                                         "evaluations": int(sum(r["evaluations"] for r in history)),
-                                         "wall_s": round(sum(r["wall_s"] for r in history), 1),
-                                         "J_final_stage": res.best_cost}}
-        save_preset(dataclasses.replace(start, params=params, meta=meta), out)
-        print(f"stage {k} ({t_max:g} s, effort {'on' if effort else 'off'}): J {res.best_cost:.3f} t_sim {t_sim:.2f} "
-              f"v {v:.2f} after {res.generations} generations; wrote {out}", flush=True)
-        if not finished:  # wall time used up: the checkpoint continues this stage next time
-            return 0
-        done.append(record)
-        status_file.write_text(json.dumps(done))
+            ckpt = work / f"stage{k}.{attempt}.ckpt"
+            res = optimize(stage_preset, settings, checkpoint=ckpt, resume=ckpt.exists(),
+                           log_csv=work / f"stage{k}.{attempt}.csv", progress=progress, stop_event=stop)
+            params = res.best_params
+            _, t_sim, v = good_enough(stage_preset, params, t_max, a.speed_fraction)
+            record = {"stage": k, "attempt": attempt, "t_max": t_max, "effort": effort, "seed": settings.seed,
+                      "J": res.best_cost, "generations": res.generations, "evaluations": res.evaluations,
+                      "wall_s": round(res.wall_s, 1), "stop": "criterion" if reached else res.stop_reason,
+                      "t_sim": t_sim, "velocity": v, "params": params.tolist()}
+            history = [{kk: vv for kk, vv in r.items() if kk != "params"} for r in done + [record]]
+            cmd = "python tools/staged_search.py " + " ".join(shlex.quote(x) for x in (argv or sys.argv[1:]))
+            meta = {**start.meta, "search": {"command": cmd, "seed": a.seed, "stages": history,
+                                             "generations": int(sum(r["generations"] for r in history)),
+                                             "evaluations": int(sum(r["evaluations"] for r in history)),
+                                             "wall_s": round(sum(r["wall_s"] for r in history), 1),
+                                             "J_final_stage": res.best_cost}}
+            save_preset(dataclasses.replace(start, params=params, meta=meta), out)
+            print(f"stage {k}.{attempt} ({t_max:g} s, effort {'on' if effort else 'off'}): J {res.best_cost:.3f} "
+                  f"t_sim {t_sim:.2f} v {v:.2f} after {res.generations} generations ({record['stop']}); wrote {out}",
+                  flush=True)
+            done.append(record)
+            status_file.write_text(json.dumps(done))
+            if res.stop_reason == "wall_time":
+                done.pop()
+                status_file.write_text(json.dumps(done))
+                return 0  # the checkpoint continues this attempt next time
+            if reached or effort:
+                break
+            done.pop()  # not reached: the attempt is history only through its checkpoint
+            status_file.write_text(json.dumps(done))
+            attempt += 1
     return 0
 
 
