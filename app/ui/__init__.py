@@ -1,0 +1,1 @@
+"""The browser tuner (`reflexgait serve`): viser GUI and 3D view over the reflexcore simulation."""

@@ -1,0 +1,262 @@
+"""The tuner's control panel: transport, run summary and metrics, presets, initial state, the 71
+reflex sliders, and the Optimise and Rerun tabs. Widgets only: every value goes to TunerApp, which
+validates it; a refused value is put back on the widget and the sender gets a notification."""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Callable
+
+import numpy as np
+import viser
+import viser.uplot as up
+
+from reflexcore.names import COORDS
+from reflexcore.pathway import DELAY, MUSCLE_KEYS, PARAMS, SOURCES, TARGETS
+
+from .state import OBJECTIVE_CHOICES, SPEED_RANGE, InputError, param_label, position_range, velocity_range
+
+if TYPE_CHECKING:
+    from .server import TunerApp
+
+TRANSPORT = ("Play", "Pause", "Step", "Reset")
+MUSCLE_TITLES = {"GLU": "gluteus", "ILI": "iliopsoas", "RF": "rectus femoris", "HAM": "hamstrings",
+                 "BF": "biceps femoris s.h.", "VAS": "vasti", "GAS": "gastrocnemius", "TA": "tibialis anterior",
+                 "SOL": "soleus"}
+
+
+def _hint(p) -> str:
+    if p.kind == "c":
+        return f"constant excitation offset of {p.target} ({MUSCLE_KEYS[p.target]}), |c| <= 1"
+    what = "length" if p.kind == "kL" else "force"
+    kind = "homonymous" if p.source == p.target else "antagonistic"
+    rng = {"kL": ">= 0" if p.source == p.target else "<= 0", "kF": "|kF| <= 2"}[p.kind]
+    return (f"{what} gain {p.target} <- {p.source} ({kind}, {rng}, delay {DELAY[p.target] * 1000:.0f} ms)")
+
+
+class Panels:
+    """Creates every widget and routes its events to the app; sync() copies the app state back."""
+
+    def __init__(self, server: viser.ViserServer, app: "TunerApp"):
+        self.server = server
+        self.app = app
+        self._guarded: list[tuple[Any, Callable[[], Any]]] = []
+        gui = server.gui
+        gui.configure_theme(control_width="large", show_share_button=False, dark_mode=False)
+        gui.add_markdown("**reflexgait** · reflex-controlled planar gait (Bunz et al. 2025)")
+
+        # --- always visible: summary, transport, time, metrics ---
+        self.summary = gui.add_markdown("*starting…*")
+        self.transport = gui.add_button_group("Playback", TRANSPORT)
+        self.speed = gui.add_slider("Speed (x)", min=SPEED_RANGE[0], max=SPEED_RANGE[1], step=0.1,
+                                    initial_value=1.0, hint="playback speed, 0.1x to 4x real time")
+        self.time_md = gui.add_markdown("t = 0.00 s")
+        self.status_md = gui.add_markdown("")
+        with gui.add_folder("View", expand_by_default=False):
+            self.follow = gui.add_checkbox("Follow pelvis", initial_value=True)
+            self.show_muscles = gui.add_checkbox("Muscles", initial_value=True)
+            self.show_grf = gui.add_checkbox("GRF arrows", initial_value=True)
+        with gui.add_folder("Metrics", expand_by_default=True):
+            self.metrics_md = gui.add_markdown("")
+
+        self._guard(self.speed, app.set_speed, lambda: app.playback.speed)
+        self.transport.on_click(self._on_transport)
+        self._guard(self.follow, app.set_follow, lambda: app.scene.follow)
+        self._guard(self.show_muscles, lambda v: app.set_overlay("muscles", v), lambda: app.scene.show_muscles)
+        self._guard(self.show_grf, lambda v: app.set_overlay("grf", v), lambda: app.scene.show_grf)
+
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Tune", icon=viser.Icon.ADJUSTMENTS):
+            self._build_presets()
+            self._build_init()
+            self._build_params()
+        with tabs.add_tab("Plots", icon=viser.Icon.CHART_LINE):
+            from .plots import LivePlots
+            self.plots = LivePlots(server)
+            self._guard(self.plots.leg_dd, app.set_plot_leg, lambda: self.plots.leg)
+            for key, cb in self.plots.checks.items():
+                self._guard(cb, (lambda v, k=key: app.set_plot_muscle(k, v)), (lambda k=key: self.plots.shown[k]))
+        with tabs.add_tab("Optimise", icon=viser.Icon.TRENDING_DOWN):
+            self._build_optimise()
+        with tabs.add_tab("Rerun", icon=viser.Icon.MOVIE):
+            self._build_rerun()
+
+    # -- plumbing --
+    def _guard(self, handle, apply: Callable[[Any], Any], current: Callable[[], Any]) -> None:
+        """Route a widget's user edits to apply(value); on InputError restore current() and notify."""
+        self._guarded.append((handle, current))
+
+        @handle.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:  # our own programmatic update (sync), not a browser edit
+                return
+            self.app.handle_input(event.client, handle, apply, current)
+
+    def _on_transport(self, event: viser.GuiEvent) -> None:
+        if event.client is None:
+            return
+        self.app.handle_input(event.client, self.transport, self.app.transport, None)
+
+    # -- presets --
+    def _build_presets(self) -> None:
+        gui, app = self.server.gui, self.app
+        with gui.add_folder("Preset", expand_by_default=True):
+            names = app.preset_names()
+            self.preset_dd = gui.add_dropdown("Preset", names, initial_value=app.preset_key
+                                              if app.preset_key in names else names[0])
+            self.dirty_md = gui.add_markdown("")
+            self.reset_all_btn = gui.add_button("Reset all to preset", icon=viser.Icon.RESTORE)
+            self.export_name = gui.add_text("Export name", initial_value=app.state.name)
+            self.export_btn = gui.add_button("Export preset (.toml)", icon=viser.Icon.DOWNLOAD)
+            self.import_btn = gui.add_upload_button("Import preset (.toml)", icon=viser.Icon.UPLOAD,
+                                                    mime_type=".toml,text/plain,application/toml")
+        self._guard(self.preset_dd, app.load_preset_name, lambda: app.preset_key)
+        self.reset_all_btn.on_click(lambda e: e.client is not None and app.handle_input(
+            e.client, self.reset_all_btn, lambda _v: app.reset_all(), None))
+        self.export_btn.on_click(lambda e: e.client is not None and app.handle_input(
+            e.client, self.export_btn, lambda _v: app.export_preset(e.client, self.export_name.value), None))
+
+        @self.import_btn.on_upload
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            f = self.import_btn.value
+            app.handle_input(event.client, self.import_btn, lambda _v: app.import_preset(f.name, f.content), None)
+
+    # -- initial state --
+    def _build_init(self) -> None:
+        gui, app = self.server.gui, self.app
+        self.pos: dict[str, viser.GuiInputHandle] = {}
+        self.vel: dict[str, viser.GuiInputHandle] = {}
+        with gui.add_folder("Initial state", expand_by_default=False):
+            with gui.add_folder("Positions", expand_by_default=True):
+                for c in COORDS:
+                    lo, hi, unit = position_range(c)
+                    h = gui.add_number(f"{c} [{unit}]", float(app.state.positions[c]), min=lo, max=hi,
+                                       step=1e-5, hint=f"initial {c}, {lo:g} to {hi:g} {unit}")
+                    self.pos[c] = h
+                    self._guard(h, (lambda v, c=c: app.set_position(c, v)), (lambda c=c: app.state.positions[c]))
+            with gui.add_folder("Velocities", expand_by_default=False):
+                for c in COORDS:
+                    lo, hi, unit = velocity_range(c)
+                    h = gui.add_number(f"{c} [{unit}]", float(app.state.velocities[c]), min=lo, max=hi,
+                                       step=1e-5, hint=f"initial velocity of {c}, {lo:g} to {hi:g} {unit}")
+                    self.vel[c] = h
+                    self._guard(h, (lambda v, c=c: app.set_velocity(c, v)), (lambda c=c: app.state.velocities[c]))
+
+    # -- reflex parameters --
+    def _build_params(self) -> None:
+        gui, app = self.server.gui, self.app
+        self.sliders: dict[str, viser.GuiInputHandle] = {}
+        self.reset_btns: dict[str, viser.GuiButtonHandle] = {}
+        with gui.add_folder("Reflex parameters", expand_by_default=True):
+            self.reset_params_btn = gui.add_button("Reset all reflexes to preset", icon=viser.Icon.RESTORE)
+            self.reset_params_btn.on_click(lambda e: e.client is not None and app.handle_input(
+                e.client, self.reset_params_btn, lambda _v: app.reset_params(), None))
+            for t in TARGETS:
+                with gui.add_folder(f"{t} · {MUSCLE_TITLES[t]} ← {', '.join(SOURCES[t])}", expand_by_default=False):
+                    for p in (p for p in PARAMS if p.target == t):
+                        h = gui.add_slider(param_label(p.name), min=p.lower, max=p.upper, step=0.001,
+                                           initial_value=float(app.state.value(p.name)), hint=_hint(p))
+                        self.sliders[p.name] = h
+                        self._guard(h, (lambda v, n=p.name: app.set_param(n, v)),
+                                    (lambda n=p.name: app.state.value(n)))
+                    b = gui.add_button(f"Reset {t}", icon=viser.Icon.RESTORE)
+                    b.on_click(lambda e, t=t, b=b: e.client is not None and app.handle_input(
+                        e.client, b, lambda _v: app.reset_target(t), None))
+                    self.reset_btns[t] = b
+
+    # -- optimise --
+    def _build_optimise(self) -> None:
+        gui, app = self.server.gui, self.app
+        f = app.opt_form
+        self.opt = {
+            "objective": gui.add_dropdown("Objective", OBJECTIVE_CHOICES, initial_value=f.objective,
+                                          hint="PAPER.md Table 3 row, or the loaded preset's own objective"),
+            "generations": gui.add_number("Generations", int(f.generations), min=1, max=100_000, step=1),
+            "popsize": gui.add_number("Population", int(f.popsize), min=2, max=512, step=1),
+            "sigma": gui.add_number("Sigma", float(f.sigma), min=0.001, max=2.0, step=0.001),
+            "seed": gui.add_number("Seed", int(f.seed), min=0, max=2**31 - 1, step=1),
+            "duration": gui.add_number("Duration (s)", float(f.duration), min=0.1, max=600.0, step=0.1,
+                                       hint="simulated seconds per candidate (t_max of the objective)"),
+        }
+        for k, h in self.opt.items():
+            self._guard(h, (lambda v, k=k: app.set_opt_field(k, v)), (lambda k=k: getattr(app.opt_form, k)))
+        self.opt_start = gui.add_button(
+            "Start / resume", icon=viser.Icon.PLAYER_PLAY, color="green",
+            hint="continues the last run if its settings are unchanged (loading its best counts as unchanged); "
+                 "otherwise starts a new run from the current sliders")
+        self.opt_stop = gui.add_button("Stop", icon=viser.Icon.PLAYER_STOP, color="red")
+        self.opt_load = gui.add_button("Load best into sliders", icon=viser.Icon.ARROW_BAR_TO_DOWN)
+        self.opt_progress = gui.add_progress_bar(0.0, animated=False)
+        self.opt_md = gui.add_markdown("*not started*")
+        self.opt_plot = gui.add_uplot((np.zeros(0), np.zeros(0), np.zeros(0)), (
+            up.Series(label="generation"), up.Series(label="best J", stroke="#d62728", width=2),
+            up.Series(label="median J", stroke="#7f7f7f", width=1)),
+            title="J per generation", scales={"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=True)},
+            aspect=1.6)
+        self.opt_start.on_click(lambda e: e.client is not None and app.handle_input(
+            e.client, self.opt_start, lambda _v: app.opt_start(), None))
+        self.opt_stop.on_click(lambda e: e.client is not None and app.handle_input(
+            e.client, self.opt_stop, lambda _v: app.opt_stop(), None, locked=False))
+        self.opt_load.on_click(lambda e: e.client is not None and app.handle_input(
+            e.client, self.opt_load, lambda _v: app.opt_load_best(), None))
+
+    # -- rerun --
+    def _build_rerun(self) -> None:
+        gui, app = self.server.gui, self.app
+        gui.add_markdown("Rerun recording of the current run (full run once it is computed).")
+        self.rrd_btn = gui.add_button("Record to .rrd (download)", icon=viser.Icon.DOWNLOAD)
+        self.rerun_web_btn = gui.add_button("Open in Rerun web viewer", icon=viser.Icon.EXTERNAL_LINK)
+        self.rerun_md = gui.add_markdown("")
+        self.rrd_btn.on_click(lambda e: e.client is not None and app.handle_input(
+            e.client, self.rrd_btn, lambda _v: app.download_rrd(e.client), None, locked=False))
+        self.rerun_web_btn.on_click(lambda e: e.client is not None and app.handle_input(
+            e.client, self.rerun_web_btn, lambda _v: app.start_rerun_web(), None, locked=False))
+
+    # -- state -> widgets --
+    def sync(self) -> None:
+        """Copy the app state into every widget (after a preset load, reset or best-params load)."""
+        st = self.app.state
+        with self.server.atomic():
+            for n, h in self.sliders.items():
+                h.value = float(st.value(n))
+            for c, h in self.pos.items():
+                h.value = float(st.positions[c])
+            for c, h in self.vel.items():
+                h.value = float(st.velocities[c])
+            names = self.app.preset_names()
+            if tuple(self.preset_dd.options) != tuple(names):
+                self.preset_dd.options = names
+            if self.app.preset_key in names:
+                self.preset_dd.value = self.app.preset_key
+            self.export_name.value = st.name
+        self.sync_dirty()
+
+    def reconcile(self, settle_s: float = 2.0) -> int:
+        """Put back any widget whose value differs from the server's for longer than settle_s.
+
+        viser stores (and relays to other tabs) a value from a connection before our callback
+        runs, and skips the callback for a connection that never completed its handshake; this
+        catches such leftovers. Returns how many widgets were put back."""
+        import time as _time
+
+        now, n = _time.time(), 0
+        for handle, current in self._guarded:
+            try:
+                want = current()
+                if handle.value != want and now - handle.update_timestamp > settle_s:
+                    restore(handle, want)
+                    n += 1
+            except Exception:  # noqa: BLE001 - best effort
+                pass
+        return n
+
+    def sync_dirty(self) -> None:
+        self.dirty_md.content = self.app.state.dirty_text()
+
+
+def restore(handle, value: Any) -> None:
+    """Put a refused widget back to the server's value."""
+    try:
+        handle.value = value
+    except (TypeError, ValueError, InputError):
+        pass

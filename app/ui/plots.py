@@ -1,0 +1,103 @@
+"""Live uPlot charts of the played-back record: muscle activations (chosen muscles), vertical GRF
+of both feet in body weights, and joint angles; each shows the last WINDOW_S s up to the cursor."""
+from __future__ import annotations
+
+import numpy as np
+import viser
+import viser.uplot as up
+
+from reflexcore.names import COORDS, MUSCLE_BASES, MUSCLES
+from reflexcore.pathway import KEY_OF_BASE
+
+WINDOW_S = 10.0   # s of history shown
+MAX_POINTS = 400  # samples per series sent to the browser (decimated)
+PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#17becf")
+DEFAULT_MUSCLES = ("GLU", "VAS", "GAS", "SOL", "TA")
+JOINTS = ("hip_flexion", "knee_angle", "ankle_angle")
+LEGS = {"right": "r", "left": "l"}
+
+
+def window(time: np.ndarray, t: float, span: float = WINDOW_S, max_points: int = MAX_POINTS) -> np.ndarray:
+    """Indices of the record samples in [t - span, t], decimated to at most max_points."""
+    if len(time) == 0:
+        return np.zeros(0, np.int64)
+    j = int(np.searchsorted(time, t, side="right"))
+    i = int(np.searchsorted(time, t - span, side="left"))
+    idx = np.arange(i, max(j, i))
+    if len(idx) > max_points:
+        idx = idx[np.linspace(0, len(idx) - 1, max_points).round().astype(np.int64)]
+    return idx
+
+
+def _x_scale() -> dict:
+    return {"x": up.Scale(time=False, auto=True)}
+
+
+class LivePlots:
+    """The three charts and the muscle chooser; update(rollout, t) redraws them."""
+
+    def __init__(self, server: viser.ViserServer):
+        self.server = server
+        gui = server.gui
+        self.leg = "right"
+        self.shown = {k: (k in DEFAULT_MUSCLES) for k in (KEY_OF_BASE[b] for b in MUSCLE_BASES)}
+        with gui.add_folder("Muscles shown", expand_by_default=False):
+            self.leg_dd = gui.add_dropdown("leg", tuple(LEGS), initial_value=self.leg)
+            self.checks = {k: gui.add_checkbox(k, initial_value=v, hint=f"plot the activation of {k}")
+                           for k, v in self.shown.items()}
+        empty = (np.zeros(0), *[np.zeros(0)] * len(MUSCLE_BASES))
+        self.act = gui.add_uplot(empty, self._act_series(), title="Activation", scales={
+            **_x_scale(), "y": up.Scale(auto=False, range=(0.0, 1.0))}, aspect=1.6)
+        self.grf = gui.add_uplot((np.zeros(0), np.zeros(0), np.zeros(0)), (
+            up.Series(label="t (s)"), up.Series(label="right (BW)", stroke="#2ca02c", width=1.5),
+            up.Series(label="left (BW)", stroke="#ff7f0e", width=1.5)),
+            title="Vertical GRF (body weights)", scales={**_x_scale(), "y": up.Scale(auto=True)}, aspect=1.6)
+        self.ang = gui.add_uplot((np.zeros(0),) + tuple(np.zeros(0) for _ in range(6)), self._ang_series(),
+                                 title="Joint angles (deg)", scales={**_x_scale(), "y": up.Scale(auto=True)},
+                                 aspect=1.6)
+        self._last = None
+
+    def _act_series(self) -> tuple:
+        s = LEGS[self.leg]
+        return (up.Series(label="t (s)"),) + tuple(
+            up.Series(label=f"{KEY_OF_BASE[b]}_{s}", stroke=PALETTE[i], width=1.5,
+                      show=self.shown[KEY_OF_BASE[b]]) for i, b in enumerate(MUSCLE_BASES))
+
+    @staticmethod
+    def _ang_series() -> tuple:
+        out = [up.Series(label="t (s)")]
+        for k, side in enumerate(("r", "l")):
+            for i, j in enumerate(JOINTS):
+                out.append(up.Series(label=f"{j.split('_')[0]}_{side}", stroke=PALETTE[i],
+                                     width=1.5, dash=[] if side == "r" else [5, 4]))
+        return tuple(out)
+
+    def set_leg(self, leg: str) -> None:
+        self.leg = leg
+        self.act.series = self._act_series()
+        self._last = None
+
+    def set_shown(self, key: str, on: bool) -> None:
+        self.shown[key] = bool(on)
+        self.act.series = self._act_series()
+
+    def update(self, rollout, t: float, body_weight: float) -> None:
+        """Redraw the charts for the record up to t (s); no-op if nothing changed."""
+        if rollout is None:
+            return
+        key = (id(rollout), len(rollout.time), round(t, 3), self.leg)
+        if key == self._last:
+            return
+        self._last = key
+        idx = window(rollout.time, t)
+        tt = rollout.time[idx]
+        side = LEGS[self.leg]
+        cols = [MUSCLES.index(f"{b}_{side}") for b in MUSCLE_BASES]
+        a = rollout.activation[idx][:, cols]
+        with self.server.atomic():
+            self.act.data = (tt, *[a[:, k] for k in range(a.shape[1])])
+            g = rollout.grf[idx, :, 1] / body_weight
+            self.grf.data = (tt, g[:, 0], g[:, 1])
+            q = np.degrees(rollout.coords[idx])
+            ang = [q[:, COORDS.index(f"{j}_{s}")] for s in ("r", "l") for j in JOINTS]
+            self.ang.data = (tt, *ang)

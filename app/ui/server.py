@@ -1,0 +1,567 @@
+"""Wiring of the browser tuner: state + background simulation + playback clock + scene + panels.
+
+One TunerApp per viser server; every browser tab sees the same simulation (GUI and scene are
+server-wide), notifications go to the tab that caused them. Widget callbacks run on viser's thread
+pool, the simulation on its own thread, drawing on a render thread; `self.lock` guards the shared
+state between them.
+"""
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import shutil
+import socket
+import subprocess
+import tempfile
+import threading
+import time
+import urllib.parse
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import viser
+
+from reflexcore.preset import Preset, PresetError, load_preset
+
+from .optimizer import OptimizerController
+from .sim import RECORD_DT, SimRunner, SimUpdate
+from .state import (InputError, OptimizeForm, Playback, RunSummary, TunerState, check_choice, end_text,
+                    sample_index)
+
+FPS = 40  # render loop rate (frames sent per second while playing)
+
+
+class PresetLibrary:
+    """The presets offered in the dropdown: a folder of .toml files (default: the shipped presets)
+    plus those imported in this session (kept in memory)."""
+
+    def __init__(self, folder: Path | None = None):
+        self.folder = Path(folder) if folder is not None else None
+        self.imported: dict[str, Preset] = {}
+
+    def _disk(self) -> list[str]:
+        if self.folder is None:
+            from reflexcore.preset import list_presets
+            return list_presets()
+        return sorted(p.stem for p in self.folder.glob("*.toml"))
+
+    def names(self) -> list[str]:
+        disk = self._disk()
+        return disk + [n for n in self.imported if n not in disk]
+
+    def add(self, preset: Preset) -> str:
+        """Offer an imported preset; returns its dropdown key (its name, or 'name (imported)' when a
+        shipped preset has that name, so that the shipped one stays reachable)."""
+        key = preset.name if preset.name not in self._disk() else f"{preset.name} (imported)"
+        self.imported[key] = preset
+        return key
+
+    def load(self, name: str) -> Preset:
+        if name in self.imported:
+            return self.imported[name]
+        try:
+            return load_preset(name if self.folder is None else self.folder / f"{name}.toml")
+        except PresetError as e:
+            raise InputError(str(e)) from None
+
+
+def _locked(method):
+    """Run a TunerApp method under its (reentrant) lock: safe to call from any thread."""
+    import functools
+
+    @functools.wraps(method)
+    def wrapper(self, *a, **k):
+        with self.lock:
+            return method(self, *a, **k)
+    return wrapper
+
+
+class TunerApp:
+    """The tuner behind one viser server (see module docstring)."""
+
+    def __init__(self, server: viser.ViserServer, *, preset: str = "walk_fwd", presets_dir: Path | None = None,
+                 workdir: Path | None = None, rerun_port: int | None = None, fps: float = FPS,
+                 opt_workers: int | None = None):
+        self.server = server
+        self.lock = threading.RLock()
+        self.library = PresetLibrary(presets_dir)
+        first = self.library.load(preset)
+        self.preset_key = first.name  # the dropdown entry of the loaded preset
+        if first.name not in self.library.names() or os.sep in preset or preset.endswith(".toml"):
+            self.preset_key = self.library.add(first)  # given as a file path: offer it in the dropdown
+        self.state = TunerState(first)
+        self.playback = Playback(RECORD_DT)
+        self.opt_form = OptimizeForm(duration=min(10.0, self.state.objective.t_max))
+        self._own_workdir = workdir is None
+        self.workdir = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix="reflexgait-serve-"))
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        # the optimisation gets all cores but one (the page and the preview keep theirs)
+        workers = opt_workers or max(1, (os.cpu_count() or 2) - 1)
+        self.optimizer = OptimizerController(self.workdir / "optimize", workers=workers)
+        self.rerun_port = rerun_port
+        self._rerun_proc: subprocess.Popen | None = None
+        self._rerun_lock = threading.Lock()
+        self.fps = fps
+
+        # simulation results of the current generation
+        self.rollout = None
+        self.final = False
+        self.preview: RunSummary | None = None
+        self.full: RunSummary | None = None
+        self.preview_wall_s: float | None = None
+        self.final_wall_s: float | None = None
+        self.sim_error = ""
+        self.frames = 0
+        self._frame_times: list[float] = []
+        self._force = True      # redraw the scene on the next frame
+        self._opt_dirty = True  # refresh the Optimise panel on the next tick
+
+        from .scene import GaitScene
+        self.scene = GaitScene(server)
+        from .panels import Panels
+        self.panels = Panels(server, self)
+        self.panels.sync()
+        server.on_client_connect(self._on_connect)
+
+        self.runner = SimRunner(self._on_sim_update)
+        self._restart()
+        self._closing = threading.Event()
+        self._render_thread = threading.Thread(target=self._render_loop, name="reflexgait-render", daemon=True)
+        self._render_thread.start()
+
+    # --- input handling --------------------------------------------------------------------------
+    def notify(self, client, title: str, body: str, color: str = "red") -> None:
+        """A notification in one browser tab (all tabs if client is None)."""
+        clients = [client] if client is not None else list(self.server.get_clients().values())
+        for c in clients:
+            try:
+                c.add_notification(title, body, auto_close_seconds=8.0, color=color)
+            except Exception:  # noqa: BLE001 - a closed tab must not break the others
+                pass
+
+    def handle_input(self, client, handle, apply: Callable[[Any], Any], current: Callable[[], Any] | None,
+                     locked: bool = True) -> bool:
+        """Apply one browser edit (under the lock unless `locked` is False: slow actions that lock
+        what they touch themselves); refused values (InputError) are put back on the widget and the
+        sender is notified. Returns True if accepted."""
+        with self.lock if locked else contextlib.nullcontext():
+            try:
+                apply(handle.value)
+                return True
+            except InputError as e:
+                if current is not None:
+                    from .panels import restore
+                    restore(handle, current())
+                self.notify(client, "Value refused", str(e))
+                return False
+            except Exception as e:  # noqa: BLE001 - never let one bad event take the page down
+                import traceback
+                traceback.print_exc()
+                if current is not None:
+                    from .panels import restore
+                    restore(handle, current())
+                self.notify(client, "Error", f"{type(e).__name__}: {e}")
+                return False
+
+    # --- settings -> restart --------------------------------------------------------------------
+    def _restart(self) -> None:
+        """A setting changed: forget the old record, rewind playback, simulate the new settings."""
+        with self.lock:
+            self.rollout = None
+            self.final = False
+            self.preview = self.full = None
+            self.preview_wall_s = self.final_wall_s = None
+            self.sim_error = ""
+            self.playback.restart()
+            self.panels.sync_dirty()
+            self.panels.summary.content = "*simulating…*"
+            self.runner.request(self.state.snapshot())
+
+    @_locked
+    def set_param(self, name: str, value: Any) -> None:
+        if self.state.set_param(name, value):
+            self._restart()
+
+    @_locked
+    def set_position(self, coord: str, value: Any) -> None:
+        if self.state.set_position(coord, value):
+            self._restart()
+
+    @_locked
+    def set_velocity(self, coord: str, value: Any) -> None:
+        if self.state.set_velocity(coord, value):
+            self._restart()
+
+    @_locked
+    def reset_target(self, target: str) -> None:
+        self.state.reset_target(target)
+        self.panels.sync()
+        self._restart()
+
+    @_locked
+    def reset_params(self) -> None:
+        self.state.set_params(self.state.preset.params)
+        self.panels.sync()
+        self._restart()
+
+    @_locked
+    def reset_all(self) -> None:
+        self.state.reset_all()
+        self.panels.sync()
+        self._restart()
+
+    def preset_names(self) -> list[str]:
+        return self.library.names()
+
+    @_locked
+    def load_preset_name(self, name: Any) -> None:
+        name = check_choice(name, self.library.names(), "preset")
+        self.state.load(self.library.load(name))
+        self.preset_key = name
+        self.opt_form.duration = min(self.opt_form.duration, self.state.objective.t_max)
+        self.panels.sync()
+        self._restart()
+
+    @_locked
+    def import_preset(self, filename: str, content: bytes) -> Preset:
+        preset = self.state.import_text(content, source=os.path.basename(filename or "upload"))
+        self.preset_key = self.library.add(preset)
+        self.panels.sync()
+        self._restart()
+        return preset
+
+    def export_text(self, name: Any = None) -> tuple[str, str]:
+        """(filename, TOML text) of the current settings; InputError for a bad name."""
+        if name is not None and not isinstance(name, str):
+            raise InputError(f"export name {name!r} is not text")
+        text = self.state.export_text(name or None)
+        fname = f"{(name or self.state.name)}.toml"
+        return fname, text
+
+    def export_preset(self, client, name: Any) -> None:
+        fname, text = self.export_text(name)
+        client.send_file_download(fname, text.encode("utf-8"), save_immediately=True)
+
+    @_locked
+    def set_params_vector(self, x) -> None:
+        self.state.set_params(x)
+        self.panels.sync()
+        self._restart()
+
+    # --- playback ----------------------------------------------------------------------------------
+    @_locked
+    def transport(self, action: Any) -> None:
+        a = check_choice(action, ("Play", "Pause", "Step", "Reset"), "playback action")
+        pb = self.playback
+        if a == "Play":
+            if self.final and self.rollout is not None and pb.t >= self.rollout.time[-1] - 1e-9:
+                pb.t = 0.0  # replay a run that has ended
+            pb.play()
+        elif a == "Pause":
+            pb.pause()
+        elif a == "Step":
+            end = self.rollout.time[-1] if self.rollout is not None and len(self.rollout.time) else 0.0
+            pb.step(end)
+        else:
+            pb.reset()
+        self.panels.status_md.content = pb.message
+
+    @_locked
+    def set_speed(self, v: Any) -> None:
+        self.playback.set_speed(v)
+
+    def set_follow(self, v: Any) -> None:
+        if not isinstance(v, bool):
+            raise InputError(f"follow = {v!r} is not true/false")
+        self.scene.follow = v
+        self._force = True
+
+    def set_overlay(self, which: str, v: Any) -> None:
+        if not isinstance(v, bool):
+            raise InputError(f"{which} = {v!r} is not true/false")
+        setattr(self.scene, "show_muscles" if which == "muscles" else "show_grf", v)
+        self._force = True
+
+    def set_plot_leg(self, v: Any) -> None:
+        from .plots import LEGS
+        self.panels.plots.set_leg(check_choice(v, tuple(LEGS), "leg"))
+
+    def set_plot_muscle(self, key: str, v: Any) -> None:
+        if not isinstance(v, bool):
+            raise InputError(f"{key} = {v!r} is not true/false")
+        self.panels.plots.set_shown(key, v)
+
+    # --- simulation results --------------------------------------------------------------------
+    def _on_sim_update(self, upd: SimUpdate) -> None:
+        with self.lock:
+            if upd.generation != self.state.generation:
+                return  # stale
+            if upd.phase == "error":
+                self.sim_error = upd.message
+                self.final = True
+                self.panels.summary.content = f"**Simulation error:** {upd.message}"
+                self.notify(None, "Simulation error", upd.message)
+                return
+            if upd.phase == "preview":
+                self.preview, self.preview_wall_s = upd.summary, upd.wall_s
+                if self.rollout is None or len(upd.rollout.time) > len(self.rollout.time):
+                    self.rollout = upd.rollout
+            elif upd.phase == "partial":
+                if self.rollout is None or len(upd.rollout.time) >= len(self.rollout.time):
+                    self.rollout = upd.rollout
+            elif upd.phase == "final":
+                self.full, self.final_wall_s = upd.summary, upd.wall_s
+                self.rollout = upd.rollout
+                self.final = True
+            self.panels.summary.content = self.summary_markdown()
+            self._force = True
+
+    def summary_markdown(self) -> str:
+        lines = []
+        if self.preview is not None:
+            h = self.preview.horizon
+            lines.append(f"**Preview ({h:g} s):** {self.preview.text}"
+                         + (f" <small>({self.preview_wall_s:.2f} s)</small>" if self.preview_wall_s else ""))
+        if self.full is not None and (self.preview is None or self.full.horizon > self.preview.horizon):
+            lines.append(f"**Full run ({self.full.horizon:g} s):** {self.full.text}")
+        elif not self.final:
+            lines.append("*full run simulating…*")
+        return "  \n".join(lines) or "*simulating…*"
+
+    def metrics_markdown(self, t: float, i: int | None) -> str:
+        s = self.full or self.preview
+        g = (s.gait or {}) if s else {}
+
+        def f(v, fmt, unit=""):
+            return (fmt.format(v) + unit) if isinstance(v, (int, float)) and math.isfinite(v) else "–"
+        dist = None
+        if self.rollout is not None and i is not None and len(self.rollout.com):
+            dist = float(self.rollout.com[i, 0] - self.rollout.com[0, 0])
+        cls = s.gait_class if s else "–"
+        jtxt = f(s.J, "{:.4g}") if s else "–"
+        jlab = f"J ({s.horizon:g} s)" if s else "J"
+        rows = [("time", f(t, "{:.2f}", " s")), ("distance (COM)", f(dist, "{:.2f}", " m")),
+                ("velocity", f(g.get("mean_velocity"), "{:.2f}", " m/s")),
+                ("stride length", f(g.get("stride_length"), "{:.2f}", " m")),
+                ("stride duration", f(g.get("stride_duration"), "{:.2f}", " s")),
+                ("gait", cls), (jlab, jtxt)]
+        return "| | |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows)
+
+    # --- rendering ---------------------------------------------------------------------------------
+    def _pose_at(self, t: float):
+        """(qpos, activation, grf, sample index) at playback time t from the record (or the initial pose)."""
+        ro = self.rollout
+        if ro is None or len(ro.time) == 0:
+            snap = self.state.snapshot()
+            return self.scene.initial_qpos(snap.coords), None, None, None
+        i, j, w = sample_index(ro.time, t)
+        coords = (1 - w) * ro.coords[i] + w * ro.coords[j]
+        qpos = np.zeros(self.scene.model.nq)
+        qpos[self.scene.lay.qpos_adr] = coords
+        k = j if w >= 0.5 else i
+        return qpos, ro.activation[k], ro.grf[k], k
+
+    def _render_loop(self) -> None:
+        period = 1.0 / self.fps
+        last = time.perf_counter()
+        deadline = last
+        last_drawn = None
+        next_slow = next_plot = next_opt = 0.0
+        while not self._closing.is_set():
+            now = time.perf_counter()
+            dt, last = now - last, now
+            try:
+                with self.lock:
+                    ro = self.rollout
+                    avail = float(ro.time[-1]) if ro is not None and len(ro.time) else None
+                    status = ro.status if ro is not None else "running"
+                    stopped = self.playback.advance(dt, avail, self.final,
+                                                    end_text(status, avail or 0.0) if self.final else "")
+                    if stopped:
+                        self.panels.status_md.content = self.playback.message
+                        if status in ("fell", "diverged"):
+                            self.notify(None, "Playback stopped", self.playback.message, color="yellow")
+                    t = self.playback.t
+                    key = (t, id(ro))
+                    draw = key != last_drawn or self._force
+                    if draw:
+                        qpos, act, grf, i = self._pose_at(t)
+                        self._force = False
+                    else:
+                        i = None if ro is None else sample_index(ro.time, t)[0]
+                if draw:
+                    self.scene.show(qpos, act, grf)
+                    last_drawn = key
+                    self.frames += 1
+                    self._frame_times.append(now)
+                    if len(self._frame_times) > 200:
+                        del self._frame_times[:100]
+                if now >= next_slow:
+                    next_slow = now + 0.1
+                    with self.lock:
+                        end = f" / {self.state.objective.t_max:g} s"
+                        mode = ("playing" if self.playback.playing else "paused") + f" at {self.playback.speed:g}x"
+                        if self.playback.waiting:
+                            mode += " · waiting for the simulation"
+                        self.panels.time_md.content = f"**t = {t:.2f} s**{end} · {mode}"
+                        self.panels.metrics_md.content = self.metrics_markdown(t, i)
+                if now >= next_plot:
+                    next_plot = now + 0.2
+                    with self.lock:
+                        ro = self.rollout
+                    self.panels.plots.update(ro, t, self.scene.body_weight)
+                if now >= next_opt:
+                    next_opt = now + 0.3
+                    self._opt_tick()
+                    with self.lock:
+                        self.panels.reconcile()
+            except Exception:  # noqa: BLE001 - the loop must survive anything
+                import traceback
+                traceback.print_exc()
+                time.sleep(0.5)
+            # absolute deadlines: a late wake-up (busy CPU) shortens the next sleep instead of adding up
+            deadline += period
+            slack = deadline - time.perf_counter()
+            if slack < -period:
+                deadline = time.perf_counter()  # too far behind: do not try to catch up with a burst
+            elif slack > 0:
+                time.sleep(slack)
+
+    def measured_fps(self) -> float:
+        ft = self._frame_times[-60:]
+        if len(ft) < 2 or ft[-1] == ft[0]:
+            return 0.0
+        return (len(ft) - 1) / (ft[-1] - ft[0])
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        """A new tab: a side view of the model (the scene itself is shared)."""
+        try:
+            client.camera.position = (0.4, -2.9, 1.15)
+            client.camera.look_at = (0.0, 0.0, 0.85)
+            client.camera.up_direction = (0.0, 0.0, 1.0)
+        except Exception:  # noqa: BLE001
+            pass
+
+    # --- optimisation ---------------------------------------------------------------------------
+    def set_opt_field(self, k: str, v: Any) -> None:
+        self.opt_form.set(k, v)
+
+    def opt_start(self) -> None:
+        ckpt = self.optimizer.start(self.state.current_preset(), self.opt_form)
+        self.panels.opt_md.content = f"*{self.optimizer.progress.message}* (checkpoint `{ckpt.name}`)"
+
+    def opt_stop(self) -> None:
+        self.optimizer.stop()
+        self._opt_tick(force=True)
+
+    def opt_load_best(self) -> None:
+        best = self.optimizer.best_params()
+        if best is None:
+            raise InputError("no best parameters yet: start an optimisation and wait for a generation")
+        self.set_params_vector(best)
+        self.optimizer.note_loaded(best)
+
+    def _opt_tick(self, force: bool = False) -> None:
+        opt = self.optimizer
+        if opt.job is None:
+            return
+        events = opt.poll(blocking=force)
+        if events is None:
+            return  # the controller is busy (starting or stopping): next tick
+        if not events and not force and not self._opt_dirty:
+            return
+        self._opt_dirty = bool(events) or opt.running
+        p = opt.progress
+
+        def f(v, fmt):
+            return fmt.format(v) if v is not None else "–"
+        eta = f(p.eta_s, "{:.0f} s")
+        self.panels.opt_progress.value = 100.0 * p.fraction
+        self.panels.opt_md.content = (
+            f"**{'running' if p.running else p.message or 'idle'}** · generation {p.generation}/{p.generations}  \n"
+            f"best J {f(p.best, '{:.5g}')} · median J {f(p.median, '{:.5g}')} · sigma {f(p.sigma, '{:.3g}')}  \n"
+            f"{p.evals} evals · {f(p.evals_per_s, '{:.1f}')} evals/s · ETA {eta}")
+        if p.history_gen:
+            self.panels.opt_plot.data = (np.array(p.history_gen, float), np.array(p.history_best, float),
+                                         np.array(p.history_median, float))
+
+    # --- rerun ---------------------------------------------------------------------------------------
+    def _write_rrd(self) -> Path:
+        with self.lock:
+            ro = self.rollout
+            final = self.final
+        if ro is None:
+            raise InputError("no simulation record yet; wait for the preview")
+        try:
+            from app.rerun_log import write_rrd
+        except ImportError as e:
+            raise InputError(f"Rerun export is not available: {e}") from None
+        path = self.workdir / f"{self.state.name}{'' if final else '_partial'}.rrd"
+        write_rrd(ro, path)
+        return path
+
+    def download_rrd(self, client) -> None:
+        path = self._write_rrd()
+        client.send_file_download(path.name, path.read_bytes(), save_immediately=True)
+
+    def start_rerun_web(self) -> str:
+        """Serve the current run in the Rerun web viewer on 127.0.0.1 (a `rerun` subprocess); returns the link."""
+        exe = shutil.which("rerun")
+        if exe is None:
+            raise InputError("the `rerun` command is not installed")
+        with self._rerun_lock:
+            path = self._write_rrd()
+            self.stop_rerun_web()
+            web = self.rerun_port or _free_port()
+            grpc = _free_port()
+            # --bind 127.0.0.1: the viewer and its gRPC proxy listen on this machine only
+            self._rerun_proc = subprocess.Popen(
+                [exe, str(path), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web),
+                 "--port", str(grpc)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            proxy = urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
+            link = f"http://127.0.0.1:{web}/?url={proxy}"
+            self.panels.rerun_md.content = f"Rerun web viewer: [{link}]({link})"
+            return link
+
+    def stop_rerun_web(self) -> None:
+        p, self._rerun_proc = self._rerun_proc, None
+        if p is not None and p.poll() is None:
+            p.terminate()
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+    # --- lifecycle -------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop threads, the optimisation and the Rerun viewer; remove the temporary work folder."""
+        self._closing.set()
+        self._render_thread.join(timeout=3)
+        self.runner.stop()
+        self.optimizer.close()
+        self.stop_rerun_web()
+        if self._own_workdir:
+            shutil.rmtree(self.workdir, ignore_errors=True)
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "walk_fwd", rerun_port: int | None = None,
+          **kw) -> tuple[viser.ViserServer, TunerApp]:
+    """Start a viser server with the tuner on it (returns immediately; threads keep it running)."""
+    server = viser.ViserServer(host=host, port=port, label="reflexgait", verbose=False)
+    try:
+        app = TunerApp(server, preset=preset, rerun_port=rerun_port, **kw)
+    except BaseException:
+        server.stop()
+        raise
+    return server, app
+
+
+__all__ = ["TunerApp", "PresetLibrary", "serve"]

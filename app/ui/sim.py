@@ -1,0 +1,145 @@
+"""Headless simulation for the tuner: one background thread recomputes the run after every change.
+
+Per request (latest wins, older ones are abandoned mid-run): a preview of the first
+PREVIEW_HORIZON s scored with t_max = horizon (published as soon as it is done: the instant feedback),
+then the full run to the objective's t_max (published in pieces while it runs, then final). Playback
+reads these records, so play/pause/step/speed never simulate.
+"""
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Callable
+
+from .state import PREVIEW_HORIZON, RunSummary, Snapshot, summarise
+
+RECORD_DT = 0.01  # s between recorded samples (playback interpolates between them)
+
+
+@dataclass
+class SimUpdate:
+    """One publication of the runner. phase: 'preview' (first horizon s, summary), 'partial'
+    (full run so far), 'final' (full run, summary) or 'error' (message)."""
+    generation: int
+    phase: str
+    rollout: object | None = None     # reflexcore.simulator.Rollout
+    summary: RunSummary | None = None
+    wall_s: float = 0.0               # s from the request to this publication
+    message: str = ""
+
+
+class SimRunner:
+    """Background simulation of the latest Snapshot; results go to on_update(SimUpdate) (runner thread)."""
+
+    def __init__(self, on_update: Callable[[SimUpdate], None], *, preview_horizon: float = PREVIEW_HORIZON,
+                 record_dt: float = RECORD_DT, debounce_s: float = 0.06, chunk: int = 200,
+                 partial_every_s: float = 2.0):
+        self.on_update = on_update
+        self.preview_horizon = preview_horizon
+        self.record_dt = record_dt
+        self.debounce_s = debounce_s
+        self.chunk = chunk
+        self.partial_every_s = partial_every_s
+        self._cond = threading.Condition()
+        self._pending: tuple[Snapshot, float] | None = None
+        self._stopping = False
+        self._busy = False
+        self._sim = None
+        self._thread = threading.Thread(target=self._loop, name="reflexgait-sim", daemon=True)
+        self._thread.start()
+
+    # -- API --
+    def request(self, snap: Snapshot) -> None:
+        """Simulate `snap` (replaces any pending or running request)."""
+        with self._cond:
+            self._pending = (snap, time.perf_counter())
+            self._cond.notify_all()
+
+    def idle(self) -> bool:
+        with self._cond:
+            return self._pending is None and not self._busy
+
+    def stop(self) -> None:
+        with self._cond:
+            self._stopping = True
+            self._cond.notify_all()
+        self._thread.join(timeout=5)
+
+    # -- worker --
+    def _superseded(self) -> bool:
+        return self._pending is not None or self._stopping
+
+    def _loop(self) -> None:
+        while True:
+            with self._cond:
+                while self._pending is None and not self._stopping:
+                    self._cond.wait()
+                if self._stopping:
+                    return
+                # debounce: wait until no newer request arrives for debounce_s (slider drags)
+                while True:
+                    snap, t_req = self._pending
+                    self._cond.wait(self.debounce_s)
+                    if self._stopping:
+                        return
+                    if self._pending[0] is snap:
+                        break
+                self._pending = None
+                self._busy = True
+            try:
+                self._run(snap, t_req)
+            except Exception as e:  # noqa: BLE001 - never let the thread die; report instead
+                traceback.print_exc()
+                self._publish(SimUpdate(snap.generation, "error", message=f"simulation failed: {e}",
+                                        wall_s=time.perf_counter() - t_req))
+            finally:
+                with self._cond:
+                    self._busy = False
+
+    def _publish(self, upd: SimUpdate) -> None:
+        try:
+            self.on_update(upd)
+        except Exception:  # noqa: BLE001
+            traceback.print_exc()
+
+    def _simulator(self):
+        if self._sim is None:
+            from reflexcore.simulator import BatchSimulator
+            self._sim = BatchSimulator(1, nthread=1)
+        return self._sim
+
+    def _run(self, snap: Snapshot, t_req: float) -> None:
+        sim = self._simulator()
+        obj = snap.objective
+        horizon = min(self.preview_horizon, obj.t_max)
+        # Preview: the first `horizon` s, scored as if t_max were the horizon.
+        sim.reset(snap.params, snap.coords, snap.velocities, t_end=horizon, record_dt=self.record_dt)
+        while sim.step(self.chunk):
+            if self._superseded():
+                return
+        ro = sim.rollout(0)
+        pre_obj = dataclasses.replace(obj, t_max=horizon)
+        summary = summarise(ro, pre_obj, horizon)
+        if horizon >= obj.t_max:
+            self._publish(SimUpdate(snap.generation, "preview", ro, summary, time.perf_counter() - t_req))
+            self._publish(SimUpdate(snap.generation, "final", ro, summary, time.perf_counter() - t_req))
+            return
+        self._publish(SimUpdate(snap.generation, "preview", ro, summary, time.perf_counter() - t_req))
+        # Full run (deterministic: its first `horizon` s repeat the preview exactly).
+        sim.reset(snap.params, snap.coords, snap.velocities, t_end=obj.t_max, record_dt=self.record_dt)
+        dt = sim.dt
+        next_partial = horizon
+        while sim.step(self.chunk):
+            if self._superseded():
+                return
+            t = float(sim.kstep[0]) * dt
+            if t >= next_partial + self.partial_every_s:
+                next_partial = t
+                self._publish(SimUpdate(snap.generation, "partial", sim.rollout(0), None,
+                                        time.perf_counter() - t_req))
+        ro = sim.rollout(0)
+        summary = summarise(ro, obj, obj.t_max)
+        self._publish(SimUpdate(snap.generation, "final", ro, summary, time.perf_counter() - t_req))

@@ -1,0 +1,45 @@
+"""Shared fixtures. Browser fixtures: a real headless Chromium (Debian's /usr/bin/chromium) driven by
+Playwright. A missing browser FAILS the browser tests with a clear message (CI installs it);
+`playwright install` is never run."""
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+CHROMIUM = os.environ.get("REFLEXGAIT_CHROMIUM", "/usr/bin/chromium")
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking"]
+SCREENSHOTS = Path(__file__).resolve().parent.parent / "artifacts" / "screenshots"
+
+
+@pytest.fixture(scope="session")
+def chromium_path() -> str:
+    """Path of the Chromium executable; fails (does not skip) when it is missing."""
+    path = CHROMIUM if os.path.isabs(CHROMIUM) else (shutil.which(CHROMIUM) or CHROMIUM)
+    if not (os.path.isfile(path) and os.access(path, os.X_OK)):
+        pytest.fail(f"browser tests need Chromium at {path} (apt-get install chromium, or set "
+                    f"REFLEXGAIT_CHROMIUM); it is missing", pytrace=False)
+    return path
+
+
+@pytest.fixture(scope="session")
+def browser(chromium_path):
+    """One headless Chromium for the session."""
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.fail("browser tests need the playwright Python package (pip install playwright)", pytrace=False)
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=chromium_path, args=CHROMIUM_ARGS, headless=True)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+@pytest.fixture(scope="session")
+def screenshots_dir() -> Path:
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    return SCREENSHOTS

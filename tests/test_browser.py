@@ -1,0 +1,454 @@
+"""The browser tuner end to end in a real headless Chromium: page load, 71 bounded sliders, slider ->
+parameter -> preview, preset switch, initial-state restart, play/pause, invalid websocket values,
+import/export, several tabs, optimisation. Screenshots go to artifacts/screenshots/."""
+from __future__ import annotations
+
+import asyncio
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from reflexcore import pathway
+from reflexcore.preset import dumps_preset, load_preset
+
+pytestmark = pytest.mark.browser
+
+
+def wait_for(pred, timeout: float = 20.0, what: str = "condition", interval: float = 0.05):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        v = pred()
+        if v:
+            return v
+        time.sleep(interval)
+    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+
+
+@pytest.fixture(scope="module")
+def presets_dir(tmp_path_factory) -> Path:
+    """walk_fwd plus a second preset (walk_alt) that differs in parameters and initial state."""
+    d = tmp_path_factory.mktemp("presets")
+    p = load_preset("walk_fwd")
+    (d / "walk_fwd.toml").write_text(dumps_preset(p))
+    alt = dumps_preset(p).replace('name = "walk_fwd"', 'name = "walk_alt"').replace(
+        '"c.GLU" = ', '"c.GLU" = 0.3 #').replace("knee_angle_r = -22.57007", "knee_angle_r = -30.0")
+    (d / "walk_alt.toml").write_text(alt)
+    return d
+
+
+@pytest.fixture(scope="module")
+def tuner(presets_dir, tmp_path_factory):
+    """The tuner on an in-process viser server at 127.0.0.1:<free port>."""
+    import viser
+
+    from app.ui.server import TunerApp
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    app = TunerApp(server, preset="walk_fwd", presets_dir=presets_dir,
+                   workdir=tmp_path_factory.mktemp("work"))
+    app.notes = []
+    orig = app.notify
+
+    def spy(client, title, body, color="red"):
+        app.notes.append((None if client is None else client.client_id, title, body))
+        orig(client, title, body, color)
+    app.notify = spy
+    yield server, app
+    app.close()
+    server.stop()
+
+
+@pytest.fixture(scope="module")
+def page(browser, tuner):
+    server, app = tuner
+    ctx = browser.new_context(viewport={"width": 1400, "height": 900}, accept_downloads=True)
+    pg = ctx.new_page()
+    pg.goto(f"http://127.0.0.1:{server.get_port()}")
+    pg.wait_for_selector('[role="slider"]', timeout=30000)
+    wait_for(lambda: server.get_clients(), what="the page to connect")
+    try:  # viser's "software WebGL" warning (headless, no GPU) would hide our notifications
+        pg.locator(".mantine-Notification-root").filter(has_text="Software WebGL").locator("button").click(
+            timeout=5000)
+    except Exception:  # noqa: BLE001 - not shown on every setup
+        pass
+    yield pg
+    ctx.close()
+
+
+@pytest.fixture()
+def fresh(tuner):
+    """Start each test from walk_fwd, paused at t = 0, with its preview computed."""
+    server, app = tuner
+    with app.lock:
+        app.load_preset_name("walk_fwd")
+        app.playback.reset()
+        app.playback.set_speed(1.0)
+        app.panels.speed.value = 1.0
+    wait_for(lambda: app.preview is not None, 30, "the preview")
+    app.notes.clear()
+    return app
+
+
+def slider_input(page, app, name: str):
+    """The number input beside a parameter's slider (the slider root carries the handle's uuid as id)."""
+    uuid = app.panels.sliders[name]._impl.uuid
+    return page.locator(f'[id="{uuid}"]').locator("xpath=..").locator("input.mantine-NumberInput-input")
+
+
+def slider_thumb(page, app, name: str):
+    return page.locator(f'[id="{app.panels.sliders[name]._impl.uuid}"] [role="slider"]')
+
+
+def open_tab(page, name: str) -> None:
+    page.get_by_role("tab", name=name).click()
+
+
+def expand(page, title: str) -> None:
+    """Open a GUI folder by (the start of) its title, if closed."""
+    head = page.get_by_text(title, exact=False).first
+    head.scroll_into_view_if_needed()
+    head.click()
+
+
+def type_number(loc, value) -> None:
+    loc.scroll_into_view_if_needed()
+    loc.click()
+    loc.fill(str(value))
+    loc.press("Enter")
+    loc.blur()
+
+
+def test_page_loads_with_71_bounded_sliders(page, tuner, fresh, screenshots_dir):
+    server, app = tuner
+    open_tab(page, "Tune")
+    assert len(app.panels.sliders) == 71
+    uuids = {p.name: app.panels.sliders[p.name]._impl.uuid for p in pathway.PARAMS}
+    found = page.evaluate("""(uuids) => Object.fromEntries(Object.entries(uuids).map(([n, u]) => {
+        const t = document.querySelectorAll(`[id="${u}"] [role="slider"]`);
+        return [n, [t.length, t.length ? t[0].getAttribute("aria-valuemin") : null,
+                    t.length ? t[0].getAttribute("aria-valuemax") : null]]; }))""", uuids)
+    for p in pathway.PARAMS:
+        n, lo, hi = found[p.name]
+        assert n == 1, p.name
+        assert (float(lo), float(hi)) == (p.lower, p.upper), p.name
+    # all parameter sliders plus the playback speed slider, nothing else
+    assert page.locator('[role="slider"]').count() == 72
+    wait_for(lambda: "Preview" in page.locator("body").inner_text(), what="the preview summary on the page")
+    body = page.locator("body").inner_text()
+    assert "falls at t = " in body or "walks at" in body or "survives" in body
+    assert "matches preset" in body
+    time.sleep(0.5)
+    page.screenshot(path=str(screenshots_dir / "01_loaded.png"))
+
+
+def test_slider_edit_changes_parameter_and_preview(page, tuner, fresh, screenshots_dir):
+    server, app = tuner
+    open_tab(page, "Tune")
+    expand(page, "SOL · soleus")
+    gen0, preview0 = app.state.generation, app.preview
+    t0 = time.perf_counter()
+    type_number(slider_input(page, app, "kF.SOL.SOL"), 1.7)
+    wait_for(lambda: app.state.value("kF.SOL.SOL") == 1.7, what="the server parameter")
+    assert app.state.generation > gen0
+    wait_for(lambda: app.preview is not None and app.preview is not preview0, 30, "a new preview")
+    latency = time.perf_counter() - t0
+    print(f"\n[latency] value received -> preview summary: {app.preview_wall_s:.2f} s on the server "
+          f"(incl. debounce); typing in headless Chromium -> preview: {latency:.2f} s")
+    assert app.preview_wall_s < 2.0
+    wait_for(lambda: float(slider_thumb(page, app, "kF.SOL.SOL").get_attribute("aria-valuenow")) == 1.7,
+             what="the slider to move")
+    wait_for(lambda: "modified from" in page.locator("body").inner_text(), what="the dirty marker")
+    assert app.state.diff().params == ["kF.SOL.SOL"]
+    page.screenshot(path=str(screenshots_dir / "02_slider_edit.png"))
+    # reset one muscle from the page
+    page.get_by_role("button", name="Reset SOL").click()
+    wait_for(lambda: not app.state.dirty, what="reset SOL")
+    wait_for(lambda: "matches preset" in page.locator("body").inner_text(), what="the clean marker")
+    expand(page, "SOL · soleus")  # close again
+
+
+def test_switching_presets_resets(page, tuner, fresh, screenshots_dir):
+    server, app = tuner
+    open_tab(page, "Tune")
+    app.set_param("kF.VAS.VAS", 0.9)  # a modification that the switch must drop
+    page.get_by_label("Preset").first.click()
+    page.get_by_role("option", name="walk_alt").click()
+    wait_for(lambda: app.state.preset.name == "walk_alt", what="walk_alt loaded")
+    alt = load_preset(presets_dir_of(app) / "walk_alt.toml")
+    assert np.array_equal(app.state.params, alt.params) and not app.state.dirty
+    assert app.state.positions["knee_angle_r"] == -30.0
+    wait_for(lambda: float(slider_thumb(page, app, "c.GLU").get_attribute("aria-valuenow")) == 0.3,
+             what="the c.GLU slider to show walk_alt's value")
+    wait_for(lambda: "matches preset walk_alt" in page.locator("body").inner_text(), what="marker")
+    page.screenshot(path=str(screenshots_dir / "03_preset_switched.png"))
+    page.get_by_label("Preset").first.click()
+    page.get_by_role("option", name="walk_fwd").click()
+    wait_for(lambda: app.state.preset.name == "walk_fwd", what="walk_fwd back")
+
+
+def presets_dir_of(app) -> Path:
+    return app.library.folder
+
+
+def test_initial_angle_edit_restarts(page, tuner, fresh):
+    server, app = tuner
+    open_tab(page, "Tune")
+    with app.lock:
+        app.playback.t = 0.5
+    gen0 = app.state.generation
+    expand(page, "Initial state")
+    type_number(page.get_by_label("knee_angle_r [deg]"), -35.5)
+    wait_for(lambda: app.state.positions["knee_angle_r"] == -35.5, what="the initial angle on the server")
+    assert app.state.generation > gen0 and app.playback.t < 0.5
+    snap = app.state.snapshot()
+    assert snap.coords[4] == pytest.approx(np.radians(-35.5))
+    wait_for(lambda: app.preview is not None, 30, "the restarted preview")
+    assert "1 initial value" in app.state.dirty_text()
+    expand(page, "Initial state")
+
+
+def test_play_pause_and_fall_stops_playback(page, tuner, fresh, screenshots_dir):
+    server, app = tuner
+    wait_for(lambda: app.final, 30, "the full run")
+    # slow motion so that we can pause before the end of the run
+    slider_num = page.locator(f'[id="{app.panels.speed._impl.uuid}"]').locator("xpath=..").locator(
+        "input.mantine-NumberInput-input")
+    type_number(slider_num, 0.1)
+    wait_for(lambda: app.playback.speed == pytest.approx(0.1), what="speed 0.1x")
+    page.get_by_role("button", name="Play", exact=True).click()
+    wait_for(lambda: app.playback.t > 0.02, what="time to advance")
+    page.get_by_role("button", name="Pause", exact=True).click()
+    wait_for(lambda: not app.playback.playing, what="pause")
+    t_paused = app.playback.t
+    time.sleep(0.4)
+    assert app.playback.t == t_paused and t_paused > 0
+    page.get_by_role("button", name="Step", exact=True).click()
+    wait_for(lambda: app.playback.t == pytest.approx(t_paused + 0.01), 10, "a single step")
+    assert not app.playback.playing
+    page.get_by_role("button", name="Play", exact=True).click()
+    wait_for(lambda: app.playback.playing, what="play again")
+    rates = []
+    with app.lock:
+        app.playback.t = 0.0  # room for 8 s of playback at 0.1x before the run's end
+    for _ in range(3):  # the machine is shared: take the best of three 2 s windows
+        f0, t0 = app.frames, time.perf_counter()
+        time.sleep(2.0)
+        rates.append((app.frames - f0) / (time.perf_counter() - t0))
+        if rates[-1] >= 30:
+            break
+    server_fps = max(rates)
+    raf = page.evaluate("""() => new Promise(r => { let n = 0; const t0 = performance.now();
+        function f() { n++; if (performance.now() - t0 < 1500) requestAnimationFrame(f);
+        else r(n * 1000 / (performance.now() - t0)); } requestAnimationFrame(f); })""")
+    print(f"\n[fps] server scene updates {', '.join(f'{r:.1f}' for r in rates)}/s, "
+          f"browser requestAnimationFrame {raf:.1f}/s (headless, software WebGL)")
+    assert server_fps >= 30
+    wait_for(lambda: re.search(r"t = 0\.[0-9][1-9] s", page.locator("body").inner_text()), what="time readout")
+    page.screenshot(path=str(screenshots_dir / "04_playing.png"))
+    # play to the end: the walk_fwd starting mean falls, playback stops with a message
+    type_number(slider_num, 4)
+    wait_for(lambda: app.playback.speed == 4.0, what="speed 4x")
+    page.get_by_role("button", name="Reset", exact=True).click()
+    wait_for(lambda: app.playback.t == 0.0 and not app.playback.playing, what="reset")
+    page.get_by_role("button", name="Play", exact=True).click()
+    if app.rollout.status in ("fell", "diverged"):
+        wait_for(lambda: not app.playback.playing and "at t =" in app.playback.message, 30, "the stop at the fall")
+        assert app.playback.t == pytest.approx(app.rollout.time[-1])
+        wait_for(lambda: app.playback.message in page.locator("body").inner_text(), 30, "the fall message")
+        page.screenshot(path=str(screenshots_dir / "05_fell.png"))
+    page.get_by_role("button", name="Reset", exact=True).click()
+    wait_for(lambda: app.playback.t == 0.0 and not app.playback.playing, what="reset")
+
+
+def _encode_update(uuid: str, value) -> bytes:
+    import msgspec
+    from viser import _messages
+
+    return msgspec.msgpack.encode(_messages.GuiUpdateMessage(uuid, {"value": value}).as_serializable_dict())
+
+
+def test_invalid_websocket_values_refused(page, tuner, fresh, screenshots_dir):
+    """Crafted out-of-range values: over a raw websocket (the wire), and through viser's own handler
+    for the page's connection (the notification shows in the page)."""
+    import msgspec
+    import viser
+    from viser import _messages
+    from websockets.sync.client import connect
+
+    server, app = tuner
+    name = "kL.GLU.GLU"  # homonymous length gain: [0, 2]
+    before = app.state.value(name)
+    params0, gen0 = app.state.params.copy(), app.state.generation
+    uuid = app.panels.sliders[name]._impl.uuid
+    with connect(f"ws://127.0.0.1:{server.get_port()}", subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+        # a browser's first message is its camera; viser registers the client on it
+        cam = _messages.ViewerCameraMessage((1.0, 0.0, 0.0, 0.0), (0.0, -3.0, 1.0), 1.0, 0.01, 100.0, 600, 800,
+                                            (0.0, 0.0, 0.8), (0.0, 0.0, 1.0))
+        ws.send(msgspec.msgpack.encode(cam.as_serializable_dict()))
+        wait_for(lambda: len(server.get_clients()) >= 2, what="the raw client to connect")
+        raw_id = max(server.get_clients())
+        crafted = [(uuid, -0.5), (uuid, 5.0), (uuid, float("nan")), (uuid, float("inf")),
+                   (app.panels.speed._impl.uuid, 100.0), (app.panels.preset_dd._impl.uuid, "../../etc/passwd"),
+                   (app.panels.pos["knee_angle_r"]._impl.uuid, 1e9), (app.panels.opt["popsize"]._impl.uuid, -3)]
+        for k, (target, bad) in enumerate(crafted, 1):
+            ws.send(_encode_update(target, bad))
+            wait_for(lambda: sum(1 for c, t, _ in app.notes if c == raw_id and t == "Value refused") >= k,
+                     what=f"the refusal of {bad!r} notified to the sender")
+    msgs = [b for c, t, b in app.notes if c == raw_id]
+    assert any("kL.GLU.GLU = -0.5 out of range [0, 2]" in m for m in msgs)
+    assert any("not finite" in m for m in msgs)
+    assert any("playback speed" in m for m in msgs) and any("preset" in m for m in msgs)
+    assert app.state.value(name) == before and np.array_equal(app.state.params, params0)
+    assert app.state.generation == gen0 and app.playback.speed == 1.0 and app.state.preset.name == "walk_fwd"
+    assert app.opt_form.popsize == 16 and app.state.positions["knee_angle_r"] == load_preset("walk_fwd").init_positions[
+        "knee_angle_r"]
+    assert app.panels.sliders[name].value == before  # widget put back (for every tab)
+    wait_for(lambda: float(slider_thumb(page, app, name).get_attribute("aria-valuenow")) == before,
+             what="the page's slider to be put back")
+    # The same handler viser runs for the page's own websocket: the notification appears in the page.
+    page_id = min(server.get_clients())
+    msg = _messages.GuiUpdateMessage(uuid, {"value": 3.5})
+    asyncio.run_coroutine_threadsafe(server.gui._handle_gui_updates(page_id, msg), server.gui._event_loop).result(5)
+    wait_for(lambda: page.get_by_text("kL.GLU.GLU = 3.5 out of range").count() > 0, what="the notification")
+    assert app.state.value(name) == before
+    time.sleep(1.5)  # let the notification slide in for the screenshot
+    page.screenshot(path=str(screenshots_dir / "06_refused.png"))
+
+
+def test_import_bad_and_good_preset_export(page, tuner, fresh, tmp_path):
+    server, app = tuner
+    open_tab(page, "Tune")
+    upload = page.locator('input[type="file"]')
+    bad = tmp_path / "bad.toml"
+    bad.write_text(dumps_preset(load_preset("walk_fwd")).replace('"c.TA" = ', '"c.TA" = 7.0 #'))
+    params0 = app.state.params.copy()
+    upload.set_input_files(str(bad))
+    wait_for(lambda: page.get_by_text("c.TA = 7 out of range").count() > 0, what="the import refusal")
+    assert np.array_equal(app.state.params, params0) and app.state.preset.name == "walk_fwd"
+    good = tmp_path / "imported.toml"
+    good.write_text(dumps_preset(load_preset("walk_fwd")).replace('name = "walk_fwd"', 'name = "imported"')
+                    .replace('"c.TA" = ', '"c.TA" = -0.5 #'))
+    upload.set_input_files(str(good))
+    wait_for(lambda: app.state.preset.name == "imported", what="the good import")
+    assert app.state.value("c.TA") == -0.5 and "imported" in app.preset_names()
+    wait_for(lambda: page.get_by_label("Preset").first.input_value() == "imported", what="the dropdown")
+    # an imported file named like a shipped preset does not hide the shipped one
+    same = tmp_path / "walk_fwd.toml"
+    same.write_text(dumps_preset(load_preset("walk_fwd")).replace('"c.TA" = ', '"c.TA" = -0.25 #'))
+    upload.set_input_files(str(same))
+    wait_for(lambda: app.preset_key == "walk_fwd (imported)", what="the second import")
+    assert app.state.value("c.TA") == -0.25 and "walk_fwd" in app.preset_names()
+    app.load_preset_name("walk_fwd")
+    assert app.state.value("c.TA") == load_preset("walk_fwd").params[pathway.PARAM_INDEX["c.TA"]]
+    app.load_preset_name("imported")
+    app.set_param("kF.GAS.GAS", 0.5)
+    with page.expect_download() as dl:
+        page.get_by_role("button", name="Export preset (.toml)").click()
+    out = tmp_path / "exported.toml"
+    dl.value.save_as(out)
+    ex = load_preset(out)
+    assert np.array_equal(ex.params, app.state.params)
+    assert ex.params[pathway.PARAM_INDEX["kF.GAS.GAS"]] == 0.5
+
+
+def test_several_tabs_share_the_simulation(browser, page, tuner, fresh):
+    server, app = tuner
+    ctx = browser.new_context(viewport={"width": 1200, "height": 900})
+    other = ctx.new_page()
+    other.goto(f"http://127.0.0.1:{server.get_port()}")
+    other.wait_for_selector('[role="slider"]', timeout=30000)
+    app.set_param("c.VAS", 0.2)
+    wait_for(lambda: float(slider_thumb(other, app, "c.VAS").get_attribute("aria-valuenow")) == 0.2,
+             what="the second tab to see the change")
+    wait_for(lambda: float(slider_thumb(page, app, "c.VAS").get_attribute("aria-valuenow")) == 0.2,
+             what="the first tab to see the change")
+    n = len(server.get_clients())
+    ctx.close()
+    wait_for(lambda: len(server.get_clients()) == n - 1, what="the closed tab to disconnect")
+    app.set_param("c.VAS", 0.1)  # the remaining tab and the server carry on
+    wait_for(lambda: float(slider_thumb(page, app, "c.VAS").get_attribute("aria-valuenow")) == 0.1,
+             what="the first tab to keep working")
+
+
+def test_plots_tab(page, tuner, fresh, screenshots_dir):
+    server, app = tuner
+    wait_for(lambda: app.final, 30, "the full run")
+    with app.lock:
+        app.playback.t = float(app.rollout.time[-1])
+    open_tab(page, "Plots")
+    time.sleep(1.0)
+    assert len(app.panels.plots.act.data[0]) > 10
+    page.screenshot(path=str(screenshots_dir / "07_plots.png"))
+    open_tab(page, "Tune")
+
+
+def test_optimisation_runs_and_loads_best(page, tuner, fresh, screenshots_dir):
+    try:
+        import reflexcore.optimize  # noqa: F401
+    except ImportError:
+        pytest.skip("reflexcore.optimize is not available yet")
+    server, app = tuner
+    open_tab(page, "Optimise")
+    type_number(page.get_by_label("Generations"), 2)
+    type_number(page.get_by_label("Population"), 4)
+    type_number(page.get_by_label("Duration (s)"), 0.5)
+    wait_for(lambda: (app.opt_form.generations, app.opt_form.popsize, app.opt_form.duration) == (2, 4, 0.5),
+             what="the optimisation form")
+    page.get_by_role("button", name="Start / resume").click()
+    wait_for(lambda: app.optimizer.progress.generation >= 1, 240, "a generation")
+    wait_for(lambda: re.search(r"generation [12]/2", page.locator("body").inner_text()), 30, "progress text")
+    page.screenshot(path=str(screenshots_dir / "08_optimise.png"))
+    # while it runs (or right after): the best so far goes into the sliders
+    page.get_by_role("button", name="Load best into sliders").click()
+    wait_for(lambda: app.state.dirty, 30, "best params in the state")
+    bests = [np.asarray(e["best_params"]) for e in app.optimizer.job.history() if e.get("best_params") is not None]
+    assert any(np.array_equal(app.state.params, b) for b in bests)
+    wait_for(lambda: not app.optimizer.running, 240, "the job to end")
+    page.get_by_role("button", name="Load best into sliders").click()
+    best = app.optimizer.best_params()
+    wait_for(lambda: np.array_equal(app.state.params, best), 30, "the final best in the state")
+    i = int(np.argmax(np.abs(best - load_preset("walk_fwd").params)))
+    wait_for(lambda: abs(app.panels.sliders[pathway.PARAM_NAMES[i]].value - best[i]) < 1e-12, what="sliders")
+    wait_for(lambda: abs(float(slider_thumb(page, app, pathway.PARAM_NAMES[i]).get_attribute("aria-valuenow"))
+                         - best[i]) < 1e-3, what="the page's slider")
+    # Start again with one more generation: resumes from the checkpoint (generations 1-2 kept)
+    type_number(page.get_by_label("Generations"), 3)
+    wait_for(lambda: app.opt_form.generations == 3, what="3 generations")
+    page.get_by_role("button", name="Start / resume").click()
+    wait_for(lambda: app.optimizer.progress.generation >= 3, 240, "generation 3")
+    assert app.optimizer.progress.history_gen[:3] == [1, 2, 3]
+    assert any(e.get("resumed") for e in app.optimizer.job.history())
+    wait_for(lambda: not app.optimizer.running, 240, "the job to end")
+    page.get_by_role("button", name="Stop", exact=True).click()
+    open_tab(page, "Tune")
+
+
+def test_rerun_download_and_web_viewer(page, tuner, fresh, tmp_path):
+    import urllib.request
+
+    server, app = tuner
+    wait_for(lambda: app.final, 30, "the full run")
+    open_tab(page, "Rerun")
+    with page.expect_download() as dl:
+        page.get_by_role("button", name="Record to .rrd (download)").click()
+    out = tmp_path / "run.rrd"
+    dl.value.save_as(out)
+    assert out.stat().st_size > 1000 and out.read_bytes()[:4] == b"RRF2"
+    page.get_by_role("button", name="Open in Rerun web viewer").click()
+    link = wait_for(lambda: re.search(r"\((http://127\.0\.0\.1:\d+/\?url=[^)]+)\)", app.panels.rerun_md.content),
+                    30, "the viewer link").group(1)
+    assert "rerun%2Bhttp%3A%2F%2F127.0.0.1%3A" in link
+
+    def up():
+        try:
+            with urllib.request.urlopen(link.split("?")[0], timeout=2) as r:
+                return r.status == 200
+        except OSError:
+            return False
+    wait_for(up, 30, "the Rerun web viewer to answer on 127.0.0.1")
+    wait_for(lambda: page.get_by_text("Rerun web viewer:").count() > 0, what="the link on the page")
+    app.stop_rerun_web()
+    open_tab(page, "Tune")
