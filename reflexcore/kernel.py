@@ -16,6 +16,12 @@ from .muscle import activation_step, fiber_step
 RUNNING, DONE, FELL, DIVERGED = 0, 1, 2, 3
 STATUS_NAMES = {RUNNING: "running", DONE: "done", FELL: "fell", DIVERGED: "diverged"}
 
+# Column layout of the decimated record (one float array per simulation: (R, REC_WIDTH)).
+REC_Q, REC_QD, REC_COM, REC_U, REC_A, REC_L, REC_F, REC_LMT, REC_GRF = 0, 9, 18, 20, 38, 56, 74, 92, 110
+REC_WIDTH = 114  # coords 9, velocities 9, COM x/y, excitation, activation, L/l_opt, F/F_max, l_mt (18 each), GRF r/l x/y
+
+N_SEG = 8  # segments whose COM x enters the objective's distance (model.SEGMENTS)
+
 # Divergence guards: a state beyond these is not a gait but a numerical blow-up.
 MAX_QVEL = 200.0   # rad/s or m/s
 MAX_ABS_X = 1e3    # m
@@ -58,117 +64,111 @@ def limit_torques(qpos, qvel, lim_q, lim_v, lim_tab, qfrc):
         qfrc[lim_v[j]] = tau
 
 
-@njit(cache=True)
-def _advance(i, first, status, kstep, t_sim, effort, dt, t_end, eff_t0, eff_t1, fall_h, clock,
-                lmt, com, qpos, qvel, ctrl, qfrc, xipos, seg_ids, seg_x_end,
-                L, vel, act, force, u, fmax, lopt, lslack, width,
-                params, histL, histF, c_idx, kl_idx, kf_idx, tgt, src, dsteps,
-                lim_q, lim_v, lim_tab,
-                rec_every, rec_i, rec_ix, rec_q, rec_qd, rec_com, rec_u, rec_a, rec_l, rec_f, rec_tend,
-                sens, grf_adr, rec_grf, root):
-    """Advance simulation i by one step (see module doc); returns 1 while it keeps running, else 0."""
-    nm = L.shape[1]
-    D = histL.shape[1]
-    if status[i] != RUNNING:
-        return 0
-    if not first:
-        kstep[i] += 1
-        for m in range(nm):
-            act[i, m] = activation_step(act[i, m], u[i, m], dt)
-            Ln, vn, F = fiber_step(L[i, m], lmt[i, m], act[i, m], fmax[m], lopt[m], lslack[m], width[m], dt, vel[i, m])
-            L[i, m] = Ln
-            vel[i, m] = vn
-            force[i, m] = F
-    k = kstep[i]
-    t = k * dt
-    # termination checks on the state at step k; MuJoCo resets an unstable simulation (clock jumps back)
-    bad = (not first) and clock[i] < (k - 0.5) * dt
-    for j in range(qvel.shape[1]):
-        if not (abs(qvel[i, j]) < MAX_QVEL):
-            bad = True
-    for j in range(qpos.shape[1]):
-        if not (abs(qpos[i, j]) < MAX_ABS_X):
-            bad = True
-    for m in range(nm):
-        if not (force[i, m] == force[i, m]) or not (L[i, m] == L[i, m]):
-            bad = True
-    if bad:
-        status[i] = DIVERGED
-        t_sim[i] = t
-        for b in range(seg_ids.shape[0]):
-            x = xipos[i, seg_ids[b], 0]
-            seg_x_end[i, b] = x if x == x else 0.0
-        return 0
-    if com[i, root, 2] < fall_h:
-        status[i] = FELL
-        t_sim[i] = t
-        for b in range(seg_ids.shape[0]):
-            seg_x_end[i, b] = xipos[i, seg_ids[b], 0]
-        return 0
-    # sensory signals at k into the delay lines
-    slot = k % D
-    for m in range(nm):
-        histL[i, slot, m] = L[i, m] / lopt[m]
-        histF[i, slot, m] = force[i, m] / fmax[m]
-    if first:
-        for s in range(D):
-            for m in range(nm):
-                histL[i, s, m] = histL[i, slot, m]
-                histF[i, s, m] = histF[i, slot, m]
-    excite(params[i], histL[i], histF[i], slot, c_idx, kl_idx, kf_idx, tgt, src, dsteps, D, k, u[i])
-    if t >= eff_t0 and t < eff_t1:
-        e = 0.0
-        for m in range(nm):
-            e += act[i, m] * act[i, m] * act[i, m]
-        effort[i] += e * dt
-    if rec_every > 0 and k % rec_every == 0:
-        r = rec_i[i]
-        if r < rec_q.shape[1]:
-            for j in range(rec_ix.shape[0]):
-                rec_q[i, r, j] = qpos[i, rec_ix[j]]
-                rec_qd[i, r, j] = qvel[i, rec_ix[j]]
-            rec_com[i, r, 0] = com[i, root, 0]
-            rec_com[i, r, 1] = com[i, root, 2]
-            for m in range(nm):
-                rec_u[i, r, m] = u[i, m]
-                rec_a[i, r, m] = act[i, m]
-                rec_l[i, r, m] = L[i, m] / lopt[m]
-                rec_f[i, r, m] = force[i, m] / fmax[m]
-                rec_tend[i, r, m] = lmt[i, m]
-            for leg in range(2):
-                # contact sensor (netforce, world frame) is the force on the floor: negate for the GRF
-                rec_grf[i, r, leg, 0] = -sens[i, grf_adr[leg]]
-                rec_grf[i, r, leg, 1] = -sens[i, grf_adr[leg] + 2]
-            rec_i[i] = r + 1
-    if t + 0.5 * dt >= t_end:
-        status[i] = DONE
-        t_sim[i] = t
-        for b in range(seg_ids.shape[0]):
-            seg_x_end[i, b] = xipos[i, seg_ids[b], 0]
-        return 0
-    # actuator forces and limit torques for the next physics step
-    for m in range(nm):
-        ctrl[i, m] = -force[i, m]
-    limit_torques(qpos[i], qvel[i], lim_q, lim_v, lim_tab, qfrc[i])
-    return 1
-
-
 @njit(cache=True, nogil=True)
-def step_kernel(first, status, kstep, t_sim, effort, dt, t_end, eff_t0, eff_t1, fall_h, clock,
-                lmt, com, qpos, qvel, ctrl, qfrc, xipos, seg_ids, seg_x_end,
-                L, vel, act, force, u, fmax, lopt, lslack, width,
-                params, histL, histF, c_idx, kl_idx, kf_idx, tgt, src, dsteps,
-                lim_q, lim_v, lim_tab,
-                rec_every, rec_i, rec_ix, rec_q, rec_qd, rec_com, rec_u, rec_a, rec_l, rec_f, rec_tend,
-                sens, grf_adr, rec_grf, root):
+def step_kernel(first, status, kstep, t_sim, effort, times, clock,
+                lmt, com, qpos, qvel, ctrl, qfrc, xipos, sens, seg_x_end,
+                L, vel, act, force, u, mus, params, histL, histF, net, c_idx, dsteps,
+                lim_idx, lim_tab, idx, rec_every, rec_i, rec):
     """Advance muscles/controller of every running simulation by one step, one simulation after the other.
 
     Releases the GIL, so that shards of a population can run on their own threads (reflexcore.evaluate).
 
     first=True: initialise at k=0 (no muscle integration; fills the delay lines with the initial signals).
-    clock: MuJoCo's time per simulation (s). Returns the number of simulations still running.
+    times: (dt, t_end, effort window start, end, fall height); clock: MuJoCo's time per simulation (s);
+    mus: (4, 18) fmax, lopt, lslack, width; net: (4, 31) pathway target, source, kL and kF param index;
+    lim_idx: (2, n_limits) qpos and dof address; idx: root body, GRF sensor addresses r/l, the segment
+    bodies, then the qpos address of each COORD. Returns the number of simulations still running.
     """
+    dt, t_end, eff_t0, eff_t1, fall_h = times[0], times[1], times[2], times[3], times[4]
+    fmax, lopt, lslack, width = mus[0], mus[1], mus[2], mus[3]
+    tgt, src, kl_idx, kf_idx = net[0], net[1], net[2], net[3]
+    lim_q, lim_v = lim_idx[0], lim_idx[1]
+    root, grf_adr, seg_ids, rec_ix = idx[0], idx[1:3], idx[3:3 + N_SEG], idx[3 + N_SEG:]
+    nm = L.shape[1]
+    D = histL.shape[1]
     running = 0
     for i in range(status.shape[0]):
-        running += _advance(i, first, status, kstep, t_sim, effort, dt, t_end, eff_t0, eff_t1, fall_h, clock, lmt, com, qpos, qvel, ctrl, qfrc, xipos, seg_ids, seg_x_end, L, vel, act, force, u, fmax, lopt, lslack, width, params, histL, histF, c_idx, kl_idx, kf_idx, tgt, src, dsteps, lim_q, lim_v, lim_tab, rec_every, rec_i, rec_ix, rec_q, rec_qd, rec_com, rec_u, rec_a, rec_l, rec_f, rec_tend, sens, grf_adr, rec_grf, root)
+        if status[i] != RUNNING:
+            continue
+        if not first:
+            kstep[i] += 1
+            for m in range(nm):
+                act[i, m] = activation_step(act[i, m], u[i, m], dt)
+                Ln, vn, F = fiber_step(L[i, m], lmt[i, m], act[i, m], fmax[m], lopt[m], lslack[m], width[m], dt, vel[i, m])
+                L[i, m] = Ln
+                vel[i, m] = vn
+                force[i, m] = F
+        k = kstep[i]
+        t = k * dt
+        # termination checks on the state at step k; MuJoCo resets an unstable simulation (clock jumps back)
+        bad = (not first) and clock[i] < (k - 0.5) * dt
+        for j in range(qvel.shape[1]):
+            if not (abs(qvel[i, j]) < MAX_QVEL):
+                bad = True
+        for j in range(qpos.shape[1]):
+            if not (abs(qpos[i, j]) < MAX_ABS_X):
+                bad = True
+        for m in range(nm):
+            if not (force[i, m] == force[i, m]) or not (L[i, m] == L[i, m]):
+                bad = True
+        if bad:
+            status[i] = DIVERGED
+            t_sim[i] = t
+            for b in range(seg_ids.shape[0]):
+                x = xipos[i, seg_ids[b], 0]
+                seg_x_end[i, b] = x if x == x else 0.0
+            continue
+        if com[i, root, 2] < fall_h:
+            status[i] = FELL
+            t_sim[i] = t
+            for b in range(seg_ids.shape[0]):
+                seg_x_end[i, b] = xipos[i, seg_ids[b], 0]
+            continue
+        # sensory signals at k into the delay lines
+        slot = k % D
+        for m in range(nm):
+            histL[i, slot, m] = L[i, m] / lopt[m]
+            histF[i, slot, m] = force[i, m] / fmax[m]
+        if first:
+            for s in range(D):
+                for m in range(nm):
+                    histL[i, s, m] = histL[i, slot, m]
+                    histF[i, s, m] = histF[i, slot, m]
+        excite(params[i], histL[i], histF[i], slot, c_idx, kl_idx, kf_idx, tgt, src, dsteps, D, k, u[i])
+        if t >= eff_t0 and t < eff_t1:
+            e = 0.0
+            for m in range(nm):
+                e += act[i, m] * act[i, m] * act[i, m]
+            effort[i] += e * dt
+        if rec_every > 0 and k % rec_every == 0:
+            r = rec_i[i]
+            if r < rec.shape[1]:
+                row = rec[i, r]
+                for j in range(rec_ix.shape[0]):
+                    row[REC_Q + j] = qpos[i, rec_ix[j]]
+                    row[REC_QD + j] = qvel[i, rec_ix[j]]
+                row[REC_COM] = com[i, root, 0]
+                row[REC_COM + 1] = com[i, root, 2]
+                for m in range(nm):
+                    row[REC_U + m] = u[i, m]
+                    row[REC_A + m] = act[i, m]
+                    row[REC_L + m] = L[i, m] / lopt[m]
+                    row[REC_F + m] = force[i, m] / fmax[m]
+                    row[REC_LMT + m] = lmt[i, m]
+                for leg in range(2):
+                    # contact sensor (netforce, world frame) is the force on the floor: negate for the GRF
+                    row[REC_GRF + 2 * leg] = -sens[i, grf_adr[leg]]
+                    row[REC_GRF + 2 * leg + 1] = -sens[i, grf_adr[leg] + 2]
+                rec_i[i] = r + 1
+        if t + 0.5 * dt >= t_end:
+            status[i] = DONE
+            t_sim[i] = t
+            for b in range(seg_ids.shape[0]):
+                seg_x_end[i, b] = xipos[i, seg_ids[b], 0]
+            continue
+        # actuator forces and limit torques for the next physics step
+        for m in range(nm):
+            ctrl[i, m] = -force[i, m]
+        limit_torques(qpos[i], qvel[i], lim_q, lim_v, lim_tab, qfrc[i])
+        running += 1
     return running

@@ -101,7 +101,15 @@ class BatchSimulator:
         self.xipos, self.sens = b.bind("xipos"), b.bind("sensordata")
         self.dsteps = pathway.delay_steps(self.dt)
         self.D = int(self.dsteps.max()) + 1
-        self.rec_ix = np.ascontiguousarray(self.lay.qpos_adr)
+        lay = self.lay
+        # constant tables of the kernel (see kernel.step_kernel)
+        self._mus = np.ascontiguousarray(np.stack([self.mp.fmax, self.mp.lopt, self.mp.lslack, self.width]))
+        self._net = np.ascontiguousarray(np.stack([pathway.TARGET_INDEX, pathway.SOURCE_INDEX, pathway.KL_INDEX,
+                                                    pathway.KF_INDEX]))
+        self._lim_idx = np.ascontiguousarray(np.stack([lay.limit_qpos, lay.limit_dof]))
+        if len(lay.segment_body) != kernel.N_SEG:
+            raise RuntimeError("kernel.N_SEG must equal len(model.SEGMENTS)")
+        self._idx = np.concatenate([[lay.root_body], lay.grf_adr, lay.segment_body, lay.qpos_adr]).astype(np.int64)
 
         self._allocated = False
 
@@ -160,13 +168,8 @@ class BatchSimulator:
         else:
             self.rec_every, R = 0, 0
         self.rec_i = np.zeros(n, np.int64)
-        self.rec_q = np.zeros((n, R, 9))
-        self.rec_qd = np.zeros((n, R, 9))
-        self.rec_com = np.zeros((n, R, 2))
-        self.rec_u, self.rec_a = np.zeros((n, R, N_MUSCLES)), np.zeros((n, R, N_MUSCLES))
-        self.rec_l, self.rec_f = np.zeros((n, R, N_MUSCLES)), np.zeros((n, R, N_MUSCLES))
-        self.rec_tend = np.zeros((n, R, N_MUSCLES))
-        self.rec_grf = np.zeros((n, R, 2, 2))
+        self.rec = np.zeros((n, R, kernel.REC_WIDTH))
+        self._times = np.array([self.dt, self.t_end, self.effort_window[0], self.effort_window[1], FALL_HEIGHT])
         self.messages: list[str] = []
         self._kernel(True)
 
@@ -189,17 +192,12 @@ class BatchSimulator:
 
     # --- stepping ------------------------------------------------------------------------------
     def _kernel(self, first: bool) -> int:
-        lay = self.lay
         return kernel.step_kernel(
-            first, self.status, self.kstep, self.t_sim, self.effort, self.dt, self.t_end,
-            self.effort_window[0], self.effort_window[1], FALL_HEIGHT, self.time,
-            self.lmt, self.com, self.qpos, self.qvel, self.ctrl, self.qfrc, self.xipos, self.seg_ids, self.seg_x_end,
-            self.L, self.vel, self.act, self.force, self.u, self.mp.fmax, self.mp.lopt, self.mp.lslack, self.width,
-            self.params, self.histL, self.histF, pathway.C_INDEX, pathway.KL_INDEX, pathway.KF_INDEX,
-            pathway.TARGET_INDEX, pathway.SOURCE_INDEX, self.dsteps,
-            lay.limit_qpos, lay.limit_dof, lay.limit_table,
-            self.rec_every, self.rec_i, self.rec_ix, self.rec_q, self.rec_qd, self.rec_com, self.rec_u,
-            self.rec_a, self.rec_l, self.rec_f, self.rec_tend, self.sens, lay.grf_adr, self.rec_grf, lay.root_body)
+            first, self.status, self.kstep, self.t_sim, self.effort, self._times, self.time,
+            self.lmt, self.com, self.qpos, self.qvel, self.ctrl, self.qfrc, self.xipos, self.sens, self.seg_x_end,
+            self.L, self.vel, self.act, self.force, self.u, self._mus, self.params, self.histL, self.histF,
+            self._net, pathway.C_INDEX, self.dsteps, self._lim_idx, self.lay.limit_table, self._idx,
+            self.rec_every, self.rec_i, self.rec)
 
     def step(self, nstep: int = 1) -> int:
         """Advance every running simulation by up to nstep steps; returns how many still run."""
@@ -245,13 +243,17 @@ class BatchSimulator:
         """The record and outcome of simulation i."""
         r = int(self.rec_i[i])
         rec_t = np.arange(r) * self.rec_every * self.dt
+
+        def col(start: int, width: int) -> np.ndarray:
+            return self.rec[i, :r, start:start + width].copy()
+
         d = self.distances()[i]
         return Rollout(
-            time=rec_t, coords=self.rec_q[i, :r].copy(), velocities=self.rec_qd[i, :r].copy(),
-            com=self.rec_com[i, :r].copy(), grf=self.rec_grf[i, :r].copy(),
-            excitation=self.rec_u[i, :r].copy(), activation=self.rec_a[i, :r].copy(),
-            fiber_length=self.rec_l[i, :r].copy(), force=self.rec_f[i, :r].copy(),
-            mtu_length=self.rec_tend[i, :r].copy(),
+            time=rec_t, coords=col(kernel.REC_Q, 9), velocities=col(kernel.REC_QD, 9),
+            com=col(kernel.REC_COM, 2), grf=col(kernel.REC_GRF, 4).reshape(r, 2, 2),
+            excitation=col(kernel.REC_U, N_MUSCLES), activation=col(kernel.REC_A, N_MUSCLES),
+            fiber_length=col(kernel.REC_L, N_MUSCLES), force=col(kernel.REC_F, N_MUSCLES),
+            mtu_length=col(kernel.REC_LMT, N_MUSCLES),
             status=kernel.STATUS_NAMES[int(self.status[i])], t_sim=float(self.t_sim[i]) if self.status[i] else float(self.kstep[i] * self.dt),
             distance=float(d), effort=float(self.effort[i]), body_weight=self.lay.body_weight, timestep=self.dt)
 
