@@ -450,5 +450,10 @@ def test_rerun_download_and_web_viewer(page, tuner, fresh, tmp_path):
             return False
     wait_for(up, 30, "the Rerun web viewer to answer on 127.0.0.1")
     wait_for(lambda: page.get_by_text("Rerun web viewer:").count() > 0, what="the link on the page")
+    proc = app._rerun_proc
     app.stop_rerun_web()
+    # the `rerun` entry point runs the viewer as a child: stopping must leave none of its group behind
+    from app.ui.server import _group_alive
+    assert not _group_alive(proc)
+    assert not up()
     open_tab(page, "Tune")

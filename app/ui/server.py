@@ -11,6 +11,7 @@ import contextlib
 import math
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import tempfile
@@ -519,20 +520,26 @@ class TunerApp:
             # --bind 127.0.0.1: the viewer and its gRPC proxy listen on this machine only
             self._rerun_proc = subprocess.Popen(
                 [exe, str(path), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web),
-                 "--port", str(grpc)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                 "--port", str(grpc)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                start_new_session=True)  # its own process group: `rerun` is a wrapper that spawns the viewer
             proxy = urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
             link = f"http://127.0.0.1:{web}/?url={proxy}"
             self.panels.rerun_md.content = f"Rerun web viewer: [{link}]({link})"
             return link
 
     def stop_rerun_web(self) -> None:
+        """Stop the viewer: its whole process group, since the `rerun` entry point runs the viewer as a child."""
         p, self._rerun_proc = self._rerun_proc, None
-        if p is not None and p.poll() is None:
-            p.terminate()
-            try:
-                p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        if p is None:
+            return
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, signal.SIGTERM)
+            deadline = time.monotonic() + 5.0
+            while _group_alive(p) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            if _group_alive(p):
+                os.killpg(p.pid, signal.SIGKILL)
+        p.poll()
 
     # --- lifecycle -------------------------------------------------------------------------------
     def close(self) -> None:
@@ -544,6 +551,17 @@ class TunerApp:
         self.stop_rerun_web()
         if self._own_workdir:
             shutil.rmtree(self.workdir, ignore_errors=True)
+
+
+def _group_alive(p: subprocess.Popen) -> bool:
+    """Whether a live (non-zombie) process of p's process group is left."""
+    p.poll()  # reap the wrapper if it has exited
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError, IndexError, ValueError):
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            if int(fields[2]) == p.pid and fields[0] != "Z":
+                return True
+    return False
 
 
 def _free_port() -> int:
