@@ -91,7 +91,7 @@ def run(args) -> int:
         s["figure"] = str(figure(p.name, r, s, out))
         rows.append((p.name, s))
     print("Table 1 (measured; paper's value in brackets)")
-    print(f"| preset | fell | gait | velocity (m/s) | stride length (m) | stride duration (s) | J |")
+    print("| preset | fell | gait | velocity (m/s) | stride length (m) | stride duration (s) | J |")
     print("|---|---|---|---|---|---|---|")
     for name, s in rows:
         pv, pl, pd = PAPER_TABLE1.get(name, (None, None, None))

@@ -7,7 +7,6 @@ the effort integral, fall and divergence checks, and (optionally) a decimated re
 """
 from __future__ import annotations
 
-import numpy as np
 from numba import njit
 
 from .muscle import activation_step, fiber_step

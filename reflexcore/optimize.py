@@ -43,7 +43,6 @@ import os
 import pickle
 import queue as _queue
 import shlex
-import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -56,6 +55,7 @@ import numpy as np
 from . import evaluate as _evaluate
 from . import pathway
 from .pathway import LOWER, N_PARAMS, UPPER
+from .atomic import atomic_write
 from .preset import Preset
 from .simulator import DEFAULT_TIMESTEP, default_threads
 
@@ -216,23 +216,8 @@ def check_checkpoint(state: dict, preset: Preset, settings: OptimizeSettings, pa
 
 
 def _atomic_write(path: str | os.PathLike, data: bytes) -> None:
-    """Write `data` to `path` through a temp file in the same folder + fsync + os.replace."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600; logs and checkpoints are ordinary files
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    """Write `data` to `path` atomically (reflexcore.atomic)."""
+    atomic_write(path, data)
 
 
 def _remove_stale_temps(path) -> None:
@@ -750,6 +735,13 @@ class OptimizationJob:
                         os.environ[k] = v
         self._proc = p
 
+    def _take(self, ev: dict) -> None:
+        """Record one event from the worker process."""
+        self._events.append(ev)
+        if ev.get("best_params") is not None:
+            self._best = np.array(ev["best_params"], dtype=float)
+        self._done = self._done or bool(ev.get("done"))
+
     def _drain(self) -> None:
         if self._queue is None:
             return
@@ -758,11 +750,7 @@ class OptimizationJob:
                 ev = self._queue.get_nowait()
             except (_queue.Empty, OSError, EOFError, ValueError):
                 break
-            self._events.append(ev)
-            if ev.get("best_params") is not None:
-                self._best = np.array(ev["best_params"], dtype=float)
-            if ev.get("done"):
-                self._done = True
+            self._take(ev)
         if not self._done and self._proc is not None and not self._proc.is_alive():
             time.sleep(0.05)  # let the feeder's last items arrive
             while True:
@@ -770,10 +758,7 @@ class OptimizationJob:
                     ev = self._queue.get_nowait()
                 except (_queue.Empty, OSError, EOFError, ValueError):
                     break
-                self._events.append(ev)
-                if ev.get("best_params") is not None:
-                    self._best = np.array(ev["best_params"], dtype=float)
-                self._done = self._done or bool(ev.get("done"))
+                self._take(ev)
             if not self._done:
                 self._events.append({"done": True, "stop_reason": "terminated",
                                      "exitcode": self._proc.exitcode})

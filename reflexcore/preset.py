@@ -17,7 +17,6 @@ from __future__ import annotations
 import math
 import os
 import re
-import tempfile
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +28,7 @@ import tomli_w
 from . import pathway
 from .names import COORDS, TRANSLATIONAL
 from .pathway import PARAM_NAMES, fmt_number, suggest
+from .atomic import atomic_write
 from .paths import presets_dir
 
 
@@ -363,19 +363,4 @@ def save_preset(preset: Preset, path: str | os.PathLike | None = None) -> Path:
     path = Path(path) if path is not None else preset_path(preset.name)
     text = dumps_preset(preset)
     loads_preset(text, source=str(path))  # never write a file that would not load back
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600; presets are ordinary readable files
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
+    return atomic_write(path, text)

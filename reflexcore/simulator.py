@@ -16,7 +16,7 @@ from mujoco import batch as mjbatch
 from . import kernel, pathway
 from .model import Layout, coords_to_qpos, ground_corrected, layout, load_model, muscle_params
 from .muscle import A_MIN, curves_tendon, equilibrate_batch
-from .names import MUSCLES, N_MUSCLES, N_PER_LEG
+from .names import MUSCLES, N_MUSCLES
 from .objective import FALL_HEIGHT
 from .objective import effort_window as effort_window_of
 

@@ -386,10 +386,6 @@ def test_plots_tab(page, tuner, fresh, screenshots_dir):
 
 
 def test_optimisation_runs_and_loads_best(page, tuner, fresh, screenshots_dir):
-    try:
-        import reflexcore.optimize  # noqa: F401
-    except ImportError:
-        pytest.skip("reflexcore.optimize is not available yet")
     server, app = tuner
     open_tab(page, "Optimise")
     type_number(page.get_by_label("Generations"), 2)

@@ -146,7 +146,6 @@ def test_params_properties_and_subset():
 
 def test_model_params_match_v3_table():
     """Cross-check the product's single source (the MJCF, via reflexcore.model) against the V3 table."""
-    model = pytest.importorskip("reflexcore.model")
     mp = m._default_params()
     sub = mp.subset(NAMES)
     for field, col in (("fmax", 0), ("lopt", 1), ("lslack", 2), ("alpha_opt", 3)):
@@ -431,7 +430,6 @@ def test_simulate_isolated_validation():
 
 
 def test_simulate_isolated_default_params():
-    pytest.importorskip("reflexcore.model")
     t = np.arange(101) * 1e-3
     r = m.simulate_isolated("soleus_r", t, np.full(101, L0[7]), np.full(101, 0.3))
     assert np.all(np.isfinite(r["tendon_force"])) and r["norm_force"][-1] > 0.1

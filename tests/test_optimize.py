@@ -20,7 +20,7 @@ from reflexcore import evaluate, optimize as opt, pathway
 from reflexcore.optimize import (CheckpointError, OptimizationJob, OptimizeSettings, SchedulerError, load_checkpoint,
                                  optimize, optimize_seeds, result_preset)
 from reflexcore.pathway import LOWER, UPPER
-from reflexcore.preset import load_preset, loads_preset, save_preset
+from reflexcore.preset import load_preset, save_preset
 
 ROOT = Path(__file__).resolve().parent.parent
 # Kill/stop/resume reference: popsize 8, 0.5 s simulations, one thread (one batch of 8 per generation).
@@ -234,7 +234,7 @@ def test_best_params_reproduce_alone(walk, reference):
 
 @pytest.fixture(scope="module")
 def cluster():
-    distributed = pytest.importorskip("distributed")
+    import distributed
     c = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                  dashboard_address=None)
     try:

@@ -1,6 +1,5 @@
 """Presets: the shipped walk_fwd, exact round trip, and one clear message per class of bad field."""
 import math
-import re
 
 import numpy as np
 import pytest

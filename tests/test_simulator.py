@@ -70,7 +70,6 @@ def test_delay_lines_exact_to_one_step(preset):
     assert list(d) == [15, 20, 10, 10, 15, 20, 35, 35, 35]  # HAM BF GLU ILI RF VAS GAS SOL TA (MUSCLE_BASES order)
     L, F = r.fiber_length, r.force
     for k in (0, 5, 40, 120, 250):
-        Ld = np.empty((2, N_PER_LEG)); Fd = np.empty((2, N_PER_LEG))
         u = np.empty(18)
         for t in range(N_PER_LEG):
             src = max(k - d[t], 0)  # the lines start filled with the initial signals
