@@ -150,7 +150,6 @@ def test_model_params_match_v3_table():
     sub = mp.subset(NAMES)
     for field, col in (("fmax", 0), ("lopt", 1), ("lslack", 2), ("alpha_opt", 3)):
         np.testing.assert_allclose(getattr(sub, field), TAB[:, col], rtol=1e-9, err_msg=field)
-    del model
 
 
 # ---- static equilibrium --------------------------------------------------------------------------
