@@ -22,7 +22,7 @@ def cli(*args, check=True):
 @pytest.fixture(scope="module")
 def simulated(tmp_path_factory):
     d = tmp_path_factory.mktemp("sim")
-    r = cli("simulate", "walk_fwd", "--duration", "2", "--json", "--csv", str(d / "run.csv"), "--rrd", str(d / "run.rrd"))
+    r = cli("simulate", "initial_mean", "--duration", "2", "--json", "--csv", str(d / "run.csv"), "--rrd", str(d / "run.rrd"))
     return json.loads(r.stdout), d
 
 
@@ -31,7 +31,7 @@ def test_simulate_json_summary(simulated):
     for key in ("fell", "diverged", "t_sim", "distance", "velocity", "stride_length", "stride_duration", "gait", "cost",
                 "R_hip", "shift_hip", "R_knee", "R_ankle", "R_grf"):
         assert key in s
-    assert s["preset"] == "walk_fwd" and s["t_max"] == 2.0
+    assert s["preset"] == "initial_mean" and s["t_max"] == 2.0
     assert s["fell"] and s["gait"] == "fall" and 0 < s["t_sim"] < 2.0  # the unoptimised starting mean falls
     # J recomputed from the summary's own numbers (sv = 0 formula; effort window starts at 2/3 s)
     v = s["distance"] / max(s["t_sim"], 2.0)
@@ -41,7 +41,7 @@ def test_simulate_json_summary(simulated):
 
 def test_simulate_is_deterministic(simulated):
     s, _ = simulated
-    again = json.loads(cli("simulate", "walk_fwd", "--duration", "2", "--json").stdout)
+    again = json.loads(cli("simulate", "initial_mean", "--duration", "2", "--json").stdout)
     assert again == s
 
 

@@ -1,6 +1,6 @@
 """Time-step convergence of the full model: the study behind DEFAULT_TIMESTEP (README, 'Time step').
 
-The same 2-second motion (the walk_fwd preset) at dt and dt/4: joint angles within 0.5 degree and
+The same 2-second motion (the initial_mean preset: fixed parameters on the walking state) at dt and dt/4: joint angles within 0.5 degree and
 muscle forces within 2% of F_max over the span both simulations ran.
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ ANGLES = [i for i, c in enumerate(COORDS) if c not in TRANSLATIONAL]
 
 
 def differences(dt: float, duration: float = 2.0):
-    p = load_preset("walk_fwd")
+    p = load_preset("initial_mean")
     coarse = simulate(p.params, p.qpos_si(), p.qvel_si(), duration, timestep=dt)
     fine = simulate(p.params, p.qpos_si(), p.qvel_si(), duration, timestep=dt / 4)
     n = min(len(coarse.time), len(fine.time)) - 2   # drop the last samples around a fall

@@ -30,7 +30,7 @@ N_REF = 6
 
 @pytest.fixture(scope="module")
 def walk():
-    return load_preset("walk_fwd")
+    return load_preset("initial_mean")
 
 
 @pytest.fixture(scope="module")
@@ -155,7 +155,7 @@ sys.path.insert(0, {root!r})
 from reflexcore.optimize import OptimizeSettings, optimize
 from reflexcore.preset import load_preset
 s = OptimizeSettings(**json.loads(sys.argv[1]))
-optimize(load_preset("walk_fwd"), s, checkpoint=sys.argv[2], log_csv=sys.argv[3],
+optimize(load_preset("initial_mean"), s, checkpoint=sys.argv[2], log_csv=sys.argv[3],
          progress=lambda e: time.sleep(0.25))
 """
 
@@ -320,7 +320,7 @@ def reference_ckpt(reference, tmp_path):
     """A valid checkpoint file of the reference settings (2 generations, quick)."""
     p = tmp_path / "valid.ckpt"
     if not p.exists():
-        optimize(load_preset("walk_fwd"), OptimizeSettings(generations=2, **REF), checkpoint=p)
+        optimize(load_preset("initial_mean"), OptimizeSettings(generations=2, **REF), checkpoint=p)
     return p
 
 
@@ -373,7 +373,7 @@ def cli(argv):
 
 def test_cli_run_out_and_resume(tmp_path, capsys):
     out, ck = tmp_path / "best.toml", tmp_path / "run.ckpt"
-    args = ["walk_fwd", "--generations", "2", "--popsize", "4", "--duration", "0.5", "--seed", "9",
+    args = ["initial_mean", "--generations", "2", "--popsize", "4", "--duration", "0.5", "--seed", "9",
             "--checkpoint", str(ck), "--out", str(out), "--workers", "1"]
     assert cli(args) == 0
     p = load_preset(out)
@@ -381,7 +381,7 @@ def test_cli_run_out_and_resume(tmp_path, capsys):
     assert m["seed"] == 9 and m["generations"] == 2 and m["evaluations"] == 8 and m["duration"] == 0.5
     assert m["timestep"] == 0.001 and m["J"] == load_checkpoint(ck)["best_cost"]
     assert np.array_equal(p.params, load_checkpoint(ck)["best_params"])
-    assert m["command"].startswith("reflexgait optimize walk_fwd --generations 2 --seed 9 --sigma 0.2 --popsize 4")
+    assert m["command"].startswith("reflexgait optimize initial_mean --generations 2 --seed 9 --sigma 0.2 --popsize 4")
     assert (tmp_path / "run.csv").exists()  # default log next to the checkpoint
     capsys.readouterr()
     assert cli(args) == 2  # existing checkpoint without --resume
@@ -394,11 +394,11 @@ def test_cli_run_out_and_resume(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv,words", [
     (["nope_gait"], "unknown preset 'nope_gait'"),
-    (["walk_fwd", "--generations", "0"], "--generations = 0 out of range [1, inf)"),
-    (["walk_fwd", "--popsize", "1"], "--popsize = 1 out of range"),
-    (["walk_fwd", "--resume"], "--resume needs --checkpoint FILE"),
-    (["walk_fwd", "--resume", "--checkpoint", "/nonexistent/x.ckpt"], "no checkpoint /nonexistent/x.ckpt"),
-    (["walk_fwd", "--seeds", "0"], "--seeds = 0 out of range"),
+    (["initial_mean", "--generations", "0"], "--generations = 0 out of range [1, inf)"),
+    (["initial_mean", "--popsize", "1"], "--popsize = 1 out of range"),
+    (["initial_mean", "--resume"], "--resume needs --checkpoint FILE"),
+    (["initial_mean", "--resume", "--checkpoint", "/nonexistent/x.ckpt"], "no checkpoint /nonexistent/x.ckpt"),
+    (["initial_mean", "--seeds", "0"], "--seeds = 0 out of range"),
 ])
 def test_cli_bad_input(argv, words, capsys):
     assert cli(argv) == 2
@@ -409,18 +409,18 @@ def test_cli_bad_input(argv, words, capsys):
 def test_cli_bad_checkpoints_and_scheduler(tmp_path, capsys, monkeypatch):
     bad = tmp_path / "bad.ckpt"
     bad.write_bytes(b"not a checkpoint")
-    assert cli(["walk_fwd", "--checkpoint", str(bad), "--resume"]) == 2
+    assert cli(["initial_mean", "--checkpoint", str(bad), "--resume"]) == 2
     assert "corrupt or not a reflexgait checkpoint" in capsys.readouterr().err
     ck = tmp_path / "m.ckpt"
-    optimize(load_preset("walk_fwd"), OptimizeSettings(generations=1, popsize=4, duration=0.5, seed=1), checkpoint=ck)
-    assert cli(["walk_fwd", "--checkpoint", str(ck), "--resume", "--popsize", "4", "--duration", "0.5",
+    optimize(load_preset("initial_mean"), OptimizeSettings(generations=1, popsize=4, duration=0.5, seed=1), checkpoint=ck)
+    assert cli(["initial_mean", "--checkpoint", str(ck), "--resume", "--popsize", "4", "--duration", "0.5",
                 "--seed", "2"]) == 2
     assert "made with seed 1, this run has seed 2" in capsys.readouterr().err
     monkeypatch.setattr(opt, "SCHEDULER_TIMEOUT", 1.0)
     with socket.socket() as sk:
         sk.bind(("127.0.0.1", 0))
         port = sk.getsockname()[1]
-    assert cli(["walk_fwd", "--generations", "1", "--duration", "0.5", "--scheduler", f"tcp://127.0.0.1:{port}"]) == 2
+    assert cli(["initial_mean", "--generations", "1", "--duration", "0.5", "--scheduler", f"tcp://127.0.0.1:{port}"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("reflexgait optimize: error: cannot reach the Dask scheduler")
 
@@ -436,7 +436,7 @@ def test_cli_ctrl_c_keeps_checkpoint(tmp_path, capsys, monkeypatch):
             raise KeyboardInterrupt
         return real(P, preset, **kw)
     monkeypatch.setattr(evaluate, "evaluate_batch", interrupt_third)
-    assert cli(["walk_fwd", "--generations", "5", "--popsize", "4", "--duration", "0.5", "--checkpoint", str(ck)]) == 130
+    assert cli(["initial_mean", "--generations", "5", "--popsize", "4", "--duration", "0.5", "--checkpoint", str(ck)]) == 130
     err = capsys.readouterr().err
     assert "interrupted" in err and "--resume" in err and str(ck) in err
     assert load_checkpoint(ck)["generation"] == 2
@@ -451,7 +451,7 @@ def test_seeds_and_result_preset(walk, tmp_path):
     assert (tmp_path / "m.seed5.csv").exists() and (tmp_path / "m.seed6.csv").exists()
     single = optimize(walk, OptimizeSettings(generations=2, popsize=4, duration=0.5, seed=6))
     assert same(single, runs[1])  # each seed is an ordinary independent run
-    p = result_preset(walk, runs, s, source="walk_fwd")
+    p = result_preset(walk, runs, s, source="initial_mean")
     best = min(runs, key=lambda r: r.best_cost)
     assert np.array_equal(p.params, best.best_params) and p.meta["optimize"]["J"] == best.best_cost
     assert p.meta["optimize"]["seeds"] == [5, 6] and "--seeds 2" in p.meta["optimize"]["command"]

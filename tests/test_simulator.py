@@ -17,7 +17,7 @@ from reflexcore.simulator import BatchSimulator, simulate
 
 @pytest.fixture(scope="module")
 def preset():
-    return load_preset("walk_fwd")
+    return load_preset("initial_mean")
 
 
 def population(preset, n, scale=0.05, seed=0):

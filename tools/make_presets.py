@@ -7,7 +7,8 @@
   trunk leaning into the direction of travel, horizontal velocity +-1.2 m/s.
 - run: a mid-stance running pose (stance leg slightly flexed, swing leg knee flexed ~90 deg),
   trunk forward, 3.0 m/s.
-All start from the same initial mean of the 71 parameters (the paper's protocol); optimisation
+All start from the same initial mean of the 71 parameters (presets/initial_mean.toml, the paper's
+protocol); optimisation
 (tools/staged_search.py) then replaces `params` and records its provenance in `meta`.
 Run: python tools/make_presets.py  (writes presets/{walk_bkw,hop_fwd,hop_bkw,run}.toml if missing).
 """
@@ -51,6 +52,7 @@ def run_state() -> tuple[dict, dict]:
 
 def main() -> int:
     walk = load_preset("walk_fwd")
+    mean = load_preset("initial_mean").params
     designs = {
         "walk_bkw": (dict(walk.init_positions), {k: -v for k, v in walk.init_velocities.items()},
                      "Walk Bkw objective; SCONE's walking pose with all velocities reversed (time reversal)."),
@@ -62,7 +64,8 @@ def main() -> int:
         if preset_path(name).exists():
             print(f"{name}: exists, kept")
             continue
-        p = dataclasses.replace(walk, name=name, description=text + " Parameters: the shared initial mean, not optimised yet.",
+        p = dataclasses.replace(walk, name=name, params=mean.copy(),
+                                description=text + " Parameters: the shared initial mean, not optimised yet.",
                                 init_positions=pos, init_velocities=vel, objective=TABLE3[name],
                                 meta={"initial_state": "tools/make_presets.py"})
         save_preset(p)
