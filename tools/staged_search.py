@@ -55,6 +55,7 @@ def main(argv=None) -> int:
     ap.add_argument("--final-generations", type=int, default=500)
     ap.add_argument("--workdir", default=None, help="checkpoints (default: OUT's folder /search-<preset>-s<seed>)")
     ap.add_argument("--window", type=int, default=200, help="generations of the convergence rule per stage")
+    ap.add_argument("--min-sigma", type=float, default=0.01, help="restart a stage attempt whose sigma fell below this")
     ap.add_argument("--speed-fraction", type=float, default=0.5, help="stage criterion, see good_enough()")
     ap.add_argument("--early-v-tgt", type=float, default=None,
                     help="for sv = +-1 presets: run the lengthening stages with the target-speed objective "
@@ -92,6 +93,10 @@ def main(argv=None) -> int:
                     return
                 if _eff:
                     print(f"[stage {k} full objective] gen {ev['generation']} best {ev['best']:.3f} sigma {ev['sigma']:.3f}", flush=True)
+                    return
+                if ev["sigma"] < a.min_sigma:  # collapsed without reaching the criterion: restart wider
+                    print(f"[stage {k}.{attempt}] sigma {ev['sigma']:.4f} < {a.min_sigma}: restarting", flush=True)
+                    stop.set()
                     return
                 ok, t_sim, v = good_enough(_p, np.asarray(ev["best_params"]), _t, a.speed_fraction)
                 print(f"[stage {k}.{attempt} t_max={_t:g}] gen {ev['generation']} best {ev['best']:.3f} "
