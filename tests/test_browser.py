@@ -138,7 +138,8 @@ def test_page_loads_with_71_bounded_sliders(page, tuner, fresh, screenshots_dir)
     assert page.locator('[role="slider"]').count() == 72
     wait_for(lambda: "Preview" in page.locator("body").inner_text(), what="the preview summary on the page")
     body = page.locator("body").inner_text()
-    assert "falls at t = " in body or "walks at" in body or "survives" in body
+    # the preview summary is the server's own text for the loaded preset's run
+    assert re.search(r"Preview \(10 s\): (falls at t = |simulation diverged|walks at|runs at|hops at|stands|moves irregularly|survives)", body)
     assert "matches preset" in body
     time.sleep(0.5)
     page.screenshot(path=str(screenshots_dir / "01_loaded.png"))

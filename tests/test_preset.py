@@ -12,7 +12,8 @@ from reflexcore.preset import (Objective, Preset, PresetError, dumps_preset, lis
 
 @pytest.fixture(scope="module")
 def walk():
-    return load_preset("walk_fwd")
+    """The fixed starting mean on the walking state (walk_fwd itself changes as it is optimised)."""
+    return load_preset("initial_mean")
 
 
 @pytest.fixture(scope="module")
@@ -20,9 +21,15 @@ def text(walk):
     return dumps_preset(walk)
 
 
-def test_walk_fwd_loads(walk):
-    assert walk.name == "walk_fwd"
-    assert "not an optimised" in walk.description
+def test_walk_fwd_is_the_walking_state_and_objective(walk):
+    w = load_preset("walk_fwd")
+    assert w.objective == walk.objective and w.init_positions == walk.init_positions
+    assert w.init_velocities == walk.init_velocities
+
+
+def test_initial_mean_loads(walk):
+    assert walk.name == "initial_mean"
+    assert "Not a walker" in walk.description
     assert walk.objective == Objective(w_vel=100.0, v_tgt=1.2, sv=0, w_act=1000.0, t_max=30.0)
     d = walk.param_dict()
     assert d["kF.SOL.SOL"] == 1.2 and d["kF.TA.SOL"] == -0.3 and d["c.TA"] == -0.2 and d["kL.ILI.ILI"] == 1.0
@@ -32,7 +39,7 @@ def test_walk_fwd_loads(walk):
     assert walk.init_positions["pelvis_ty"] == 0.900237
     scone_v = [-0.0895989, 1.0757, 0.1543, -1.35971, 0.267883, 0.840122, 3.34368, -3.15281, 1.26642]
     assert np.allclose(walk.qvel_si(), scone_v, atol=1e-6)
-    assert "walk_fwd" in list_presets()
+    assert "walk_fwd" in list_presets() and "initial_mean" in list_presets()
 
 
 def test_round_trip_exact(walk, text, tmp_path):
@@ -79,7 +86,7 @@ def _bad(text, old, new, count=1):
     ("w_act = 1000.0", "w_act = -1.0", "objective.w_act = -1 out of range [0, inf)"),
     ("t_max = 30.0", "t_max = 0.0", "objective.t_max = 0 out of range (0, 600] s"),
     ("t_max = 30.0", "t_maxx = 30.0", "unknown field objective.t_maxx (did you mean t_max"),
-    ('name = "walk_fwd"', 'nmae = "walk_fwd"', "unknown field nmae (did you mean name"),
+    ('name = "initial_mean"', 'nmae = "initial_mean"', "unknown field nmae (did you mean name"),
 ])
 def test_bad_fields(text, old, new, msg):
     with pytest.raises(PresetError) as e:
