@@ -742,23 +742,22 @@ class OptimizationJob:
             self._best = np.array(ev["best_params"], dtype=float)
         self._done = self._done or bool(ev.get("done"))
 
-    def _drain(self) -> None:
-        if self._queue is None:
-            return
+    def _take_all(self) -> None:
+        """Record every event waiting in the queue."""
         while True:
             try:
                 ev = self._queue.get_nowait()
             except (_queue.Empty, OSError, EOFError, ValueError):
                 break
             self._take(ev)
+
+    def _drain(self) -> None:
+        if self._queue is None:
+            return
+        self._take_all()
         if not self._done and self._proc is not None and not self._proc.is_alive():
             time.sleep(0.05)  # let the feeder's last items arrive
-            while True:
-                try:
-                    ev = self._queue.get_nowait()
-                except (_queue.Empty, OSError, EOFError, ValueError):
-                    break
-                self._take(ev)
+            self._take_all()
             if not self._done:
                 self._events.append({"done": True, "stop_reason": "terminated",
                                      "exitcode": self._proc.exitcode})

@@ -127,20 +127,23 @@ class Panels:
         self.pos: dict[str, viser.GuiInputHandle] = {}
         self.vel: dict[str, viser.GuiInputHandle] = {}
         with gui.add_folder("Initial state", expand_by_default=False):
-            with gui.add_folder("Positions", expand_by_default=True):
-                for c in COORDS:
-                    lo, hi, unit = position_range(c)
-                    h = gui.add_number(f"{c} [{unit}]", float(app.state.positions[c]), min=lo, max=hi,
-                                       step=1e-5, hint=f"initial {c}, {lo:g} to {hi:g} {unit}")
-                    self.pos[c] = h
-                    self._guard(h, (lambda v, c=c: app.set_position(c, v)), (lambda c=c: app.state.positions[c]))
-            with gui.add_folder("Velocities", expand_by_default=False):
-                for c in COORDS:
-                    lo, hi, unit = velocity_range(c)
-                    h = gui.add_number(f"{c} [{unit}]", float(app.state.velocities[c]), min=lo, max=hi,
-                                       step=1e-5, hint=f"initial velocity of {c}, {lo:g} to {hi:g} {unit}")
-                    self.vel[c] = h
-                    self._guard(h, (lambda v, c=c: app.set_velocity(c, v)), (lambda c=c: app.state.velocities[c]))
+            self._init_inputs("Positions", True, position_range, "initial {c}", lambda: app.state.positions,
+                              app.set_position, self.pos)
+            self._init_inputs("Velocities", False, velocity_range, "initial velocity of {c}",
+                              lambda: app.state.velocities, app.set_velocity, self.vel)
+
+    def _init_inputs(self, title, expand, value_range, hint, current, setter, handles) -> None:
+        """One validated number input per coordinate, in a folder; edits go through `setter`.
+
+        current() returns the state's dict of values at call time (loading a preset replaces it)."""
+        gui = self.server.gui
+        with gui.add_folder(title, expand_by_default=expand):
+            for c in COORDS:
+                lo, hi, unit = value_range(c)
+                h = gui.add_number(f"{c} [{unit}]", float(current()[c]), min=lo, max=hi,
+                                   step=1e-5, hint=f"{hint.format(c=c)}, {lo:g} to {hi:g} {unit}")
+                handles[c] = h
+                self._guard(h, (lambda v, c=c: setter(c, v)), (lambda c=c: current()[c]))
 
     # -- reflex parameters --
     def _build_params(self) -> None:
