@@ -27,7 +27,7 @@ MAX_ABS_X = 1e3    # m
 
 
 @njit(cache=True)
-def excite(params, histL, histF, slot_of, c_idx, kl_idx, kf_idx, tgt, src, dsteps, D, k, u_out):
+def excite(params, histL, histF, c_idx, kl_idx, kf_idx, tgt, src, dsteps, D, k, u_out):
     """Reflex excitation u (18,) of one simulation at step k from its delay lines.
 
     u_i = clip(c_i + sum_j kL_ij (L_j(t - d_i)/l_opt - 0.5) + kF_ij F_j(t - d_i)/F_max, 0, 1) per leg;
@@ -133,7 +133,7 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
                 for m in range(nm):
                     histL[i, s, m] = histL[i, slot, m]
                     histF[i, s, m] = histF[i, slot, m]
-        excite(params[i], histL[i], histF[i], slot, c_idx, kl_idx, kf_idx, tgt, src, dsteps, D, k, u[i])
+        excite(params[i], histL[i], histF[i], c_idx, kl_idx, kf_idx, tgt, src, dsteps, D, k, u[i])
         if t >= eff_t0 and t < eff_t1:
             e = 0.0
             for m in range(nm):

@@ -6,7 +6,6 @@ and controller for all of them; Python only loops over time steps.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import mujoco
@@ -16,8 +15,8 @@ from mujoco import batch as mjbatch
 from . import kernel, pathway
 from .model import Layout, coords_to_qpos, ground_corrected, layout, load_model, muscle_params
 from .muscle import A_MIN, curves_tendon, equilibrate_batch
-from .names import MUSCLES, N_MUSCLES
-from .objective import FALL_HEIGHT
+from .names import N_MUSCLES
+from .objective import FALL_HEIGHT, distance
 from .objective import effort_window as effort_window_of
 
 # Chosen from the convergence study in README ("Time step"): see reflexgait bench / tests/test_convergence.py.
@@ -232,8 +231,8 @@ class BatchSimulator:
 
     # --- results -------------------------------------------------------------------------------
     def distances(self) -> np.ndarray:
-        from .objective import distance
-        return np.array([distance(self.seg_x0[i], self.seg_x_end[i]) for i in range(self.nsim)])
+        """The objective's d (m) of every simulation (objective.distance is vectorised over them)."""
+        return np.atleast_1d(distance(self.seg_x0, self.seg_x_end))
 
     def result(self) -> BatchResult:
         return BatchResult(self.status.copy(), self.t_sim.copy(), self.distances(), self.effort.copy(),
@@ -247,7 +246,7 @@ class BatchSimulator:
         def col(start: int, width: int) -> np.ndarray:
             return self.rec[i, :r, start:start + width].copy()
 
-        d = self.distances()[i]
+        d = distance(self.seg_x0[i], self.seg_x_end[i])
         return Rollout(
             time=rec_t, coords=col(kernel.REC_Q, 9), velocities=col(kernel.REC_QD, 9),
             com=col(kernel.REC_COM, 2), grf=col(kernel.REC_GRF, 4).reshape(r, 2, 2),
@@ -267,4 +266,4 @@ def simulate(params, coords, velocities, t_end: float, *, timestep: float = DEFA
     return sim.rollout(0)
 
 
-__all__ = ["BatchSimulator", "BatchResult", "Rollout", "simulate", "DEFAULT_TIMESTEP", "MUSCLES", "math"]
+__all__ = ["BatchSimulator", "BatchResult", "Rollout", "simulate", "DEFAULT_TIMESTEP"]
