@@ -452,7 +452,8 @@ def _stop_reason(state, settings, es, stop_event, t0, gen0) -> str | None:
 
 def optimize(preset: Preset, settings: OptimizeSettings, *, checkpoint: str | os.PathLike | None = None,
              resume: bool = False, log_csv: str | os.PathLike | None = None,
-             progress: Callable[[dict], None] | None = None, stop_event=None) -> OptimizeResult:
+             progress: Callable[[dict], None] | None = None, stop_event=None,
+             score: Callable | None = None) -> OptimizeResult:
     """Run CMA-ES on `preset`'s objective from its params (module doc for rules and formats).
 
     checkpoint: file rewritten atomically after every generation (None: no checkpoint).
@@ -460,6 +461,8 @@ def optimize(preset: Preset, settings: OptimizeSettings, *, checkpoint: str | os
     fresh run that overwrites it. log_csv: CSV of LOG_COLUMNS, one row per generation (rewritten from
     the checkpoint's history at start, appended after). progress(event) after every generation and once
     with done=True. stop_event: anything with is_set(); checked between generations.
+    score: optional search-shaping cost, score(evaluation) -> (N,) costs used instead of the
+    objective's J (tools/staged_search.py's speed weighting); None ranks by the preset's J.
     """
     settings.validate()
     if resume and checkpoint is None:
@@ -515,7 +518,7 @@ def optimize(preset: Preset, settings: OptimizeSettings, *, checkpoint: str | os
                 except pathway.ParameterError as e:  # the bound transform guarantees this never happens
                     raise RuntimeError(f"CMA-ES proposed an out-of-bounds candidate: {e}") from None
             ev = backend(P)
-            cost = np.asarray(ev.cost, dtype=float)
+            cost = np.asarray(ev.cost if score is None else score(ev), dtype=float)
             if cost.shape != (len(P),):
                 raise RuntimeError(f"evaluation returned {cost.shape} costs for {len(P)} candidates")
             es.tell(X, cost.tolist())

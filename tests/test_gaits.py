@@ -1,7 +1,10 @@
-"""The five gait presets are defined as issue 5 and the paper's Table 3 say (objectives, initial states).
+"""The five gait presets: defined as issue 5 and the paper's Table 3 say (objectives, initial
+states), and each simulated for its full 30 s against its row of issue 5's table (no fall, velocity,
+gait class).
 
-Whether they walk, hop and run is not claimed yet (see README, 'Gait presets'); this checks their
-definitions, which the searches start from.
+A row that no preset reaches yet is marked xfail(strict=True) in REACHED: the test still runs and
+must fail, so a preset that starts to pass (or a claimed one that stops) turns the suite red until
+the table, the README and this list agree.
 """
 from __future__ import annotations
 
@@ -9,6 +12,8 @@ import pytest
 
 from reflexcore.names import COORDS
 from reflexcore.preset import list_presets, load_preset
+from reflexcore.simulator import simulate
+from reflexcore.summary import summarize
 
 TABLE3 = {  # w_vel, v_tgt, sv, w_act (PAPER.md section 4)
     "walk_fwd": (100, 1.2, 0, 1000), "walk_bkw": (100, -1.2, 0, 1000),
@@ -45,3 +50,35 @@ def test_run_starts_fast_with_legs_apart():
     p = load_preset("run")
     assert p.init_velocities["pelvis_tx"] >= 3.0
     assert abs(p.init_positions["knee_angle_r"] - p.init_positions["knee_angle_l"]) > 45
+
+
+# issue 5's table: preset -> (velocity check, gait class)
+ROWS = {
+    "walk_fwd": (lambda v: abs(v - 1.20) <= 0.05, "walk"),
+    "walk_bkw": (lambda v: abs(v + 1.20) <= 0.05, "walk"),
+    "hop_fwd": (lambda v: v >= 1.0, "hop"),
+    "hop_bkw": (lambda v: v <= -1.0, "hop"),
+    "run": (lambda v: v >= 3.0, "run"),
+}
+REACHED = set()  # presets that meet their row today (README, 'Gait presets')
+
+
+@pytest.fixture(scope="module")
+def thirty_seconds():
+    """summarize() of each preset's full 30 s run at the product's time step (as `simulate --json`)."""
+    out = {}
+    for name in ROWS:
+        p = load_preset(name)
+        r = simulate(p.params, p.qpos_si(), p.qvel_si(), p.objective.t_max)
+        out[name] = summarize(r, p.objective)
+    return out
+
+
+@pytest.mark.parametrize("name", [n if n in REACHED else pytest.param(
+    n, marks=pytest.mark.xfail(strict=True, reason="no preset meets this row yet (issue 5)")) for n in ROWS])
+def test_preset_meets_its_row(name, thirty_seconds):
+    s = thirty_seconds[name]
+    speed_ok, klass = ROWS[name]
+    assert not s["fell"] and s["t_sim"] >= 30.0 - 1e-6, f"{name} falls at {s['t_sim']} s"
+    assert s["velocity"] is not None and speed_ok(s["velocity"]), f"{name}: velocity {s['velocity']} m/s"
+    assert s["gait"] == klass, f"{name}: gait class {s['gait']!r}, expected {klass!r}"

@@ -522,3 +522,35 @@ def test_job_start_poll_stop_resume(walk, tmp_path):
 def dataclasses_replace(s, **kw):
     import dataclasses
     return dataclasses.replace(s, **kw)
+
+
+def test_score_hook_ranks_by_the_given_cost(walk):
+    """optimize(score=...) ranks by the supplied cost: maximising survival time, the best kept is the
+    longest survivor seen, and it reproduces alone."""
+    s = OptimizeSettings(generations=3, popsize=8, duration=1.0, seed=5, workers=1)
+    r = optimize(walk, s, score=lambda ev: -np.asarray(ev.t_sim))
+    again = evaluate.evaluate_batch(r.best_params[None], walk, duration=1.0, nthread=1)
+    assert r.best_cost == -float(again.t_sim[0]) and r.best_cost < -0.5
+
+
+def _staged_search():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("staged_search", ROOT / "tools" / "staged_search.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_speed_shaped_score_prefers_survival_at_speed(walk):
+    """With K = 4 a walker at 1.2 m/s that falls at a quarter of t_max beats a 0.36 m/s survivor, which the
+    paper's J (K = 1) ranks first; K = 1 and the speed objectives give no shaping."""
+    from reflexcore.objective import cost_terms
+    obj = walk.objective.__class__(w_vel=100, v_tgt=1.2, sv=0, w_act=0, t_max=10)
+    d, t = np.array([0.36 * 10, 1.2 * 2.5]), np.array([10.0, 2.5])
+    j, jv, ja = cost_terms(d, t, np.zeros(2), obj)
+    ev = evaluate.Evaluation(j, jv, ja, d, t, np.zeros(2), np.zeros(2, int))
+    assert j[0] < j[1]  # the paper's J: the slow survivor wins
+    shaped = _staged_search().speed_shaped(obj, 4.0)(ev)
+    assert shaped[1] < shaped[0]
+    np.testing.assert_allclose(shaped, 100 * (4 * np.abs(1 - d / np.maximum(t, 2) / 1.2) + 1 - t / 10))
+    assert _staged_search().speed_shaped(obj, 1.0) is None

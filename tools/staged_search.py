@@ -41,6 +41,23 @@ def good_enough(preset, params, t_max: float, fraction: float) -> tuple[bool, fl
     return bool(t_sim >= t_max - 1e-6 and sign * v >= need), t_sim, v
 
 
+def speed_shaped(obj, weight: float):
+    """A score(evaluation) for optimize(): the sv = 0 cost with its speed term weighted by `weight`.
+
+    The paper's J_vel = |1 - v_mean/v_tgt| + (1 - t_sim/t_max) ranks a slow survivor (0.36 m/s) above a
+    walker at the target speed that falls in the first quarter of t_max; weight K > 1 reverses that, so stages lengthen survival at
+    speed. Non-finite outcomes keep the objective's PENALTY. None when it would change nothing."""
+    if obj.sv != 0 or weight == 1.0:
+        return None
+
+    def score(ev):
+        survival = 1.0 - np.asarray(ev.t_sim, float) / obj.t_max
+        speed = np.asarray(ev.j_vel, float) - survival
+        j = obj.w_vel * (weight * speed + survival)
+        return np.where(np.isfinite(j) & (np.asarray(ev.cost) < 1e8), j, ev.cost)
+    return score
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("preset")
@@ -57,6 +74,10 @@ def main(argv=None) -> int:
     ap.add_argument("--window", type=int, default=200, help="generations of the convergence rule per stage")
     ap.add_argument("--min-sigma", type=float, default=0.01, help="restart a stage attempt whose sigma fell below this")
     ap.add_argument("--speed-fraction", type=float, default=0.5, help="stage criterion, see good_enough()")
+    ap.add_argument("--speed-weight", type=float, default=1.0,
+                    help="lengthening stages with sv = 0 rank candidates by w_vel (K |1 - v_mean/v_tgt| + 1 - t_sim/t_max) "
+                         "instead of the paper's K = 1: a larger K keeps the search at the target speed rather "
+                         "than trading speed for survival (see speed_shaped())")
     ap.add_argument("--early-v-tgt", type=float, default=None,
                     help="for sv = +-1 presets: run the lengthening stages with the target-speed objective "
                          "(sv = 0, this v_tgt), which rewards survival; the final stage uses the preset's objective")
@@ -107,11 +128,13 @@ def main(argv=None) -> int:
 
             ckpt = work / f"stage{k}.{attempt}.ckpt"
             res = optimize(stage_preset, settings, checkpoint=ckpt, resume=ckpt.exists(),
-                           log_csv=work / f"stage{k}.{attempt}.csv", progress=progress, stop_event=stop)
+                           log_csv=work / f"stage{k}.{attempt}.csv", progress=progress, stop_event=stop,
+                           score=None if effort else speed_shaped(stage_preset.objective, a.speed_weight))
             params = res.best_params
             _, t_sim, v = good_enough(stage_preset, params, t_max, a.speed_fraction)
             record = {"stage": k, "attempt": attempt, "t_max": t_max, "effort": effort, "seed": settings.seed,
-                      "J": res.best_cost, "generations": res.generations, "evaluations": res.evaluations,
+                      "J": res.best_cost, "speed_weight": 1.0 if effort or start.objective.sv != 0 else a.speed_weight,
+                      "generations": res.generations, "evaluations": res.evaluations,
                       "wall_s": round(res.wall_s, 1), "stop": "criterion" if reached else res.stop_reason,
                       "t_sim": t_sim, "velocity": v, "params": params.tolist()}
             history = [{kk: vv for kk, vv in r.items() if kk != "params"} for r in done + [record]]
