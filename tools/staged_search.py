@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from reflexcore.evaluate import evaluate_batch
-from reflexcore.optimize import OptimizeSettings, optimize
+from reflexcore.optimize import OptimizeSettings, load_checkpoint, optimize
 from reflexcore.preset import load_preset, save_preset
 
 
@@ -58,6 +58,12 @@ def speed_shaped(obj, weight: float):
     return score
 
 
+def best_attempt(work: Path, k: int, attempt: int) -> dict | None:
+    """The checkpoint state of the best (lowest J) of stage k's attempts before `attempt`, or None."""
+    states = [load_checkpoint(c) for j in range(attempt) if (c := work / f"stage{k}.{j}.ckpt").exists()]
+    return min(states, key=lambda st: st["best_cost"], default=None)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("preset")
@@ -72,6 +78,7 @@ def main(argv=None) -> int:
     ap.add_argument("--final-generations", type=int, default=500)
     ap.add_argument("--workdir", default=None, help="checkpoints (default: OUT's folder /search-<preset>-s<seed>)")
     ap.add_argument("--window", type=int, default=200, help="generations of the convergence rule per stage")
+    ap.add_argument("--restart-sigma", type=float, default=0.1, help="initial sigma of every stage after the first, and of restarts")
     ap.add_argument("--min-sigma", type=float, default=0.01, help="restart a stage attempt whose sigma fell below this")
     ap.add_argument("--speed-fraction", type=float, default=0.5, help="stage criterion, see good_enough()")
     ap.add_argument("--speed-weight", type=float, default=1.0,
@@ -100,10 +107,12 @@ def main(argv=None) -> int:
             obj = dataclasses.replace(obj, sv=0, v_tgt=a.early_v_tgt)
         # continue the latest attempt of this stage if an earlier call left checkpoints
         attempt = max([int(c.suffixes[0][1:]) for c in work.glob(f"stage{k}.*.ckpt")], default=0)
+        if attempt > 0:  # a restart started from the best of the earlier attempts
+            params = np.asarray(best_attempt(work, k, attempt)["best_params"], float)
         while True:  # a stage that converges short of its criterion restarts from its best (new seed)
             stage_preset = dataclasses.replace(start, params=params, objective=dataclasses.replace(obj, t_max=t_max))
             settings = OptimizeSettings(generations=a.final_generations if effort else a.stage_generations,
-                                        seed=a.seed + 100 * attempt + k, sigma=a.sigma if k + attempt == 0 else 0.1,
+                                        seed=a.seed + 100 * attempt + k, sigma=a.sigma if k + attempt == 0 else a.restart_sigma,
                                         popsize=a.popsize, workers=a.workers, wall_time=max(1.0, t_end - time.time()),
                                         window=a.window)
             stop = threading.Event()
@@ -130,10 +139,17 @@ def main(argv=None) -> int:
             res = optimize(stage_preset, settings, checkpoint=ckpt, resume=ckpt.exists(),
                            log_csv=work / f"stage{k}.{attempt}.csv", progress=progress, stop_event=stop,
                            score=None if effort else speed_shaped(stage_preset.objective, a.speed_weight))
-            params = res.best_params
+            # a restart that ends worse than an earlier attempt of this stage continues from that one's best
+            best_earlier = best_attempt(work, k, attempt)
+            if best_earlier is not None and best_earlier["best_cost"] < res.best_cost:
+                params, best_j = np.asarray(best_earlier["best_params"], float), float(best_earlier["best_cost"])
+                print(f"stage {k}.{attempt}: J {res.best_cost:.3f} worse than an earlier attempt's "
+                      f"{best_earlier['best_cost']:.3f}; keeping that one", flush=True)
+            else:
+                params, best_j = res.best_params, res.best_cost
             _, t_sim, v = good_enough(stage_preset, params, t_max, a.speed_fraction)
             record = {"stage": k, "attempt": attempt, "t_max": t_max, "effort": effort, "seed": settings.seed,
-                      "J": res.best_cost, "speed_weight": 1.0 if effort or start.objective.sv != 0 else a.speed_weight,
+                      "J": best_j, "speed_weight": 1.0 if effort or start.objective.sv != 0 else a.speed_weight,
                       "generations": res.generations, "evaluations": res.evaluations,
                       "wall_s": round(res.wall_s, 1), "stop": "criterion" if reached else res.stop_reason,
                       "t_sim": t_sim, "velocity": v, "params": params.tolist()}
@@ -143,9 +159,9 @@ def main(argv=None) -> int:
                                              "generations": int(sum(r["generations"] for r in history)),
                                              "evaluations": int(sum(r["evaluations"] for r in history)),
                                              "wall_s": round(sum(r["wall_s"] for r in history), 1),
-                                             "J_final_stage": res.best_cost}}
+                                             "J_final_stage": best_j}}
             save_preset(dataclasses.replace(start, params=params, meta=meta), out)
-            print(f"stage {k}.{attempt} ({t_max:g} s, effort {'on' if effort else 'off'}): J {res.best_cost:.3f} "
+            print(f"stage {k}.{attempt} ({t_max:g} s, effort {'on' if effort else 'off'}): J {best_j:.3f} "
                   f"t_sim {t_sim:.2f} v {v:.2f} after {res.generations} generations ({record['stop']}); wrote {out}",
                   flush=True)
             done.append(record)
