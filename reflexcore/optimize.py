@@ -9,6 +9,8 @@ Choices
   constraints of pathway (homonymous kL >= 0, antagonistic kL <= 0) hold without penalty terms whose
   weight would have to be tuned. Each candidate is still checked with pathway.validate_vector before
   it is simulated.
+- Start: candidate 0 of a fresh run's first generation is the starting mean itself (cma `inject`),
+  so the best kept is never worse than the preset the run started from.
 - Randomness: cma draws its normal samples through option `randn`, which we point at a dedicated
   `numpy.random.RandomState(seed)` (cma then never touches numpy's global RNG). The RandomState lives
   inside the pickled CMAEvolutionStrategy, so the checkpoint carries it.
@@ -510,6 +512,8 @@ def optimize(preset: Preset, settings: OptimizeSettings, *, checkpoint: str | os
             reason = _stop_reason(state, settings, es, stop_event, t0, gen0)
             if reason:
                 break
+            if state["generation"] == 0:  # the starting mean itself is candidate 0: the result is never worse
+                es.inject([es.mean.copy()], force=True)
             X = es.ask()
             P = np.array(X, dtype=float)
             for x in P:

@@ -554,3 +554,15 @@ def test_speed_shaped_score_prefers_survival_at_speed(walk):
     assert shaped[1] < shaped[0]
     np.testing.assert_allclose(shaped, 100 * (4 * np.abs(1 - d / np.maximum(t, 2) / 1.2) + 1 - t / 10))
     assert _staged_search().speed_shaped(obj, 1.0) is None
+
+
+def test_first_candidate_is_the_starting_mean(walk, monkeypatch):
+    """Generation 1 evaluates the preset's own parameters first, so best J <= J(start)."""
+    seen = []
+    real = evaluate.evaluate_batch
+    monkeypatch.setattr(evaluate, "evaluate_batch", lambda P, preset, **kw: (seen.append(np.array(P)), real(P, preset, **kw))[1])
+    r = optimize(walk, OptimizeSettings(generations=1, popsize=4, duration=0.5, seed=9, workers=1))
+    monkeypatch.undo()
+    assert np.array_equal(seen[0][0], walk.params) and not np.array_equal(seen[0][1], walk.params)
+    j0 = float(evaluate.evaluate_batch(walk.params[None], walk, duration=0.5, nthread=1).cost[0])
+    assert r.best_cost <= j0
