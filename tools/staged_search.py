@@ -3,9 +3,15 @@
 Stages lengthen t_max (default 3, 6, 12, 20, 30 s) with the effort term off (w_act = 0); a stage
 ends when the best candidate so far survives the stage's t_max at >= 50% of the target speed
 (sv = 0) or >= 0.5 m/s in the right direction (sv = +-1; --speed-fraction), or after --stage-generations. A final
-stage runs the preset's full objective (effort on) for --final-generations. Every stage is a
+stage runs the preset's full objective (effort on) for --final-generations; its result replaces the
+effort-free survivor only if it still passes the last criterion (the full objective can prefer a
+fall before the effort window, FEASIBILITY.md's trap). Every stage is a
 checkpointed `optimize()` run: re-running the same command continues where it stopped. The result
 is written as a preset with the whole stage history in [meta.search].
+
+--speed-weight K (> 1) ranks the sv = 0 lengthening stages by K |1 - v/v_tgt| + (1 - t_sim/t_max):
+with the paper's K = 1 the search traded speed for survival (0.36 m/s at 16 s); with K = 4 it kept
+1.2 m/s and found the 30 s walk_fwd preset.
 
 For the speed objectives of hopping and running (sv = +-1: J = -+d/t_max), a candidate that lunges
 and falls beats one that survives standing, so their lengthening stages can use the target-speed
@@ -147,6 +153,12 @@ def main(argv=None) -> int:
                       f"{best_earlier['best_cost']:.3f}; keeping that one", flush=True)
             else:
                 params, best_j = res.best_params, res.best_cost
+            if effort:  # the full objective may prefer an early fall (no effort counted); keep a survivor
+                ok, t_sim, v = good_enough(stage_preset, params, t_max, a.speed_fraction)
+                if not ok:
+                    print(f"stage {k} (full objective): its best falls or is slow (t_sim {t_sim:.2f} s, v {v:.2f} m/s); "
+                          f"keeping the effort-free survivor", flush=True)
+                    params, best_j = np.asarray(done[-1]["params"], float), res.best_cost
             _, t_sim, v = good_enough(stage_preset, params, t_max, a.speed_fraction)
             record = {"stage": k, "attempt": attempt, "t_max": t_max, "effort": effort, "seed": settings.seed,
                       "J": best_j, "speed_weight": 1.0 if effort or start.objective.sv != 0 else a.speed_weight,
