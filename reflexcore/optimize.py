@@ -463,8 +463,9 @@ def optimize(preset: Preset, settings: OptimizeSettings, *, checkpoint: str | os
     fresh run that overwrites it. log_csv: CSV of LOG_COLUMNS, one row per generation (rewritten from
     the checkpoint's history at start, appended after). progress(event) after every generation and once
     with done=True. stop_event: anything with is_set(); checked between generations.
-    score: optional search-shaping cost, score(evaluation) -> (N,) costs used instead of the
-    objective's J (tools/staged_search.py's speed weighting); None ranks by the preset's J.
+    score: optional search-shaping cost, score(P, evaluation) -> (N,) costs used instead of the
+    objective's J, for candidates P (N, 71) and their evaluation (it may simulate more itself:
+    tools/staged_search.py's speed weighting and perturbed variants); None ranks by the preset's J.
     """
     settings.validate()
     if resume and checkpoint is None:
@@ -522,7 +523,7 @@ def optimize(preset: Preset, settings: OptimizeSettings, *, checkpoint: str | os
                 except pathway.ParameterError as e:  # the bound transform guarantees this never happens
                     raise RuntimeError(f"CMA-ES proposed an out-of-bounds candidate: {e}") from None
             ev = backend(P)
-            cost = np.asarray(ev.cost if score is None else score(ev), dtype=float)
+            cost = np.asarray(ev.cost if score is None else score(P, ev), dtype=float)
             if cost.shape != (len(P),):
                 raise RuntimeError(f"evaluation returned {cost.shape} costs for {len(P)} candidates")
             es.tell(X, cost.tolist())

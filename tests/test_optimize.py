@@ -528,7 +528,7 @@ def test_score_hook_ranks_by_the_given_cost(walk):
     """optimize(score=...) ranks by the supplied cost: maximising survival time, the best kept is the
     longest survivor seen, and it reproduces alone."""
     s = OptimizeSettings(generations=3, popsize=8, duration=1.0, seed=5, workers=1)
-    r = optimize(walk, s, score=lambda ev: -np.asarray(ev.t_sim))
+    r = optimize(walk, s, score=lambda P, ev: -np.asarray(ev.t_sim))
     again = evaluate.evaluate_batch(r.best_params[None], walk, duration=1.0, nthread=1)
     assert r.best_cost == -float(again.t_sim[0]) and r.best_cost < -0.5
 
@@ -550,7 +550,7 @@ def test_speed_shaped_score_prefers_survival_at_speed(walk):
     j, jv, ja = cost_terms(d, t, np.zeros(2), obj)
     ev = evaluate.Evaluation(j, jv, ja, d, t, np.zeros(2), np.zeros(2, int))
     assert j[0] < j[1]  # the paper's J: the slow survivor wins
-    shaped = _staged_search().speed_shaped(obj, 4.0)(ev)
+    shaped = _staged_search().speed_shaped(obj, 4.0)(None, ev)
     assert shaped[1] < shaped[0]
     np.testing.assert_allclose(shaped, 100 * (4 * np.abs(1 - d / np.maximum(t, 2) / 1.2) + 1 - t / 10))
     assert _staged_search().speed_shaped(obj, 1.0) is None

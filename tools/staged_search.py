@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from reflexcore import pathway
 from reflexcore.evaluate import evaluate_batch
 from reflexcore.optimize import OptimizeSettings, load_checkpoint, optimize
 from reflexcore.preset import load_preset, save_preset
@@ -48,7 +49,7 @@ def good_enough(preset, params, t_max: float, fraction: float) -> tuple[bool, fl
 
 
 def speed_shaped(obj, weight: float):
-    """A score(evaluation) for optimize(): the sv = 0 cost with its speed term weighted by `weight`.
+    """A score(P, evaluation) for optimize(): the sv = 0 cost with its speed term weighted by `weight`.
 
     The paper's J_vel = |1 - v_mean/v_tgt| + (1 - t_sim/t_max) ranks a slow survivor (0.36 m/s) above a
     walker at the target speed that falls in the first quarter of t_max; weight K > 1 reverses that, so stages lengthen survival at
@@ -56,7 +57,7 @@ def speed_shaped(obj, weight: float):
     if obj.sv != 0 or weight == 1.0:
         return None
 
-    def score(ev):
+    def score(P, ev):
         survival = 1.0 - np.asarray(ev.t_sim, float) / obj.t_max
         speed = np.asarray(ev.j_vel, float) - survival
         j = obj.w_vel * (weight * speed + survival)
@@ -64,10 +65,36 @@ def speed_shaped(obj, weight: float):
     return score
 
 
+def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int):
+    """A score(P, ev) averaging base_score over the candidate and n fixed perturbations of it,
+    P + noise * E_j clipped to the bounds (E_j standard normal, drawn once from `seed`), so a
+    knife-edge gait that falls after a 0.001 change of one gain ranks below a robust one."""
+    E = np.random.RandomState(seed).randn(n, pathway.N_PARAMS)
+
+    def score(P, ev):
+        total = base_score(P, ev)
+        for e in E:
+            Pj = np.clip(P + noise * e, pathway.LOWER, pathway.UPPER)
+            total = total + base_score(Pj, evaluate_batch(Pj, preset, nthread=nthread))
+        return total / (n + 1)
+    return score
+
+
 def best_attempt(work: Path, k: int, attempt: int) -> dict | None:
     """The checkpoint state of the best (lowest J) of stage k's attempts before `attempt`, or None."""
     states = [load_checkpoint(c) for j in range(attempt) if (c := work / f"stage{k}.{j}.ckpt").exists()]
     return min(states, key=lambda st: st["best_cost"], default=None)
+
+
+def stage_score(stage_preset, a, k):
+    """The score of a lengthening stage: speed-weighted, averaged over perturbed variants if asked."""
+    base = speed_shaped(stage_preset.objective, a.speed_weight)
+    if a.robust_variants <= 0:
+        return base
+    if base is None:
+        base = lambda P, ev: np.asarray(ev.cost, float)
+    return robust(stage_preset, base, a.robust_variants, a.robust_noise, seed=1000 + a.seed + k,
+                  nthread=a.workers or 1)
 
 
 def main(argv=None) -> int:
@@ -91,6 +118,12 @@ def main(argv=None) -> int:
                     help="lengthening stages with sv = 0 rank candidates by w_vel (K |1 - v_mean/v_tgt| + 1 - t_sim/t_max) "
                          "instead of the paper's K = 1: a larger K keeps the search at the target speed rather "
                          "than trading speed for survival (see speed_shaped())")
+    ap.add_argument("--refine", action="store_true",
+                    help="stages do not stop at their criterion (run to --stage-generations, the sigma floor or --hours): "
+                         "for refining a preset that already passes, e.g. with --robust-variants")
+    ap.add_argument("--robust-variants", type=int, default=0,
+                    help="also simulate this many perturbed copies of every candidate and rank by the mean score")
+    ap.add_argument("--robust-noise", type=float, default=0.002, help="parameter noise of the variants")
     ap.add_argument("--early-v-tgt", type=float, default=None,
                     help="for sv = +-1 presets: run the lengthening stages with the target-speed objective "
                          "(sv = 0, this v_tgt), which rewards survival; the final stage uses the preset's objective")
@@ -137,14 +170,14 @@ def main(argv=None) -> int:
                 ok, t_sim, v = good_enough(_p, np.asarray(ev["best_params"]), _t, a.speed_fraction)
                 print(f"[stage {k}.{attempt} t_max={_t:g}] gen {ev['generation']} best {ev['best']:.3f} "
                       f"t_sim {t_sim:.2f} v {v:.2f} sigma {ev['sigma']:.3f}", flush=True)
-                if ok:
+                if ok and not a.refine:
                     reached.update(generation=ev["generation"], t_sim=t_sim, v=v)
                     stop.set()
 
             ckpt = work / f"stage{k}.{attempt}.ckpt"
             res = optimize(stage_preset, settings, checkpoint=ckpt, resume=ckpt.exists(),
                            log_csv=work / f"stage{k}.{attempt}.csv", progress=progress, stop_event=stop,
-                           score=None if effort else speed_shaped(stage_preset.objective, a.speed_weight))
+                           score=None if effort else stage_score(stage_preset, a, k))
             # a restart that ends worse than an earlier attempt of this stage continues from that one's best
             best_earlier = best_attempt(work, k, attempt)
             if best_earlier is not None and best_earlier["best_cost"] < res.best_cost:
