@@ -566,3 +566,20 @@ def test_first_candidate_is_the_starting_mean(walk, monkeypatch):
     assert np.array_equal(seen[0][0], walk.params) and not np.array_equal(seen[0][1], walk.params)
     j0 = float(evaluate.evaluate_batch(walk.params[None], walk, duration=0.5, nthread=1).cost[0])
     assert r.best_cost <= j0
+
+
+def test_robust_score_is_the_mean_over_fixed_perturbations(walk):
+    """staged_search.robust: the candidate's score averaged with n perturbed copies (same noise every call)."""
+    import dataclasses
+    from reflexcore.pathway import LOWER, UPPER
+    short = dataclasses.replace(walk, objective=dataclasses.replace(walk.objective, t_max=0.6))
+    base = lambda P, ev: np.asarray(ev.t_sim, float)
+    score = _staged_search().robust(short, base, 2, 0.05, seed=7, nthread=1)
+    P = walk.params[None]
+    ev = evaluate.evaluate_batch(P, short, nthread=1)
+    E = np.random.RandomState(7).randn(2, 71)
+    want = (ev.t_sim + sum(evaluate.evaluate_batch(np.clip(P + 0.05 * e, LOWER, UPPER), short, nthread=1).t_sim
+                           for e in E)) / 3
+    got = score(P, ev)
+    np.testing.assert_allclose(got, want)
+    np.testing.assert_array_equal(score(P, ev), got)
