@@ -573,13 +573,13 @@ def test_robust_score_is_the_mean_over_fixed_perturbations(walk):
     import dataclasses
     from reflexcore.pathway import LOWER, UPPER
     short = dataclasses.replace(walk, objective=dataclasses.replace(walk.objective, t_max=0.6))
-    base = lambda P, ev: np.asarray(ev.t_sim, float)
+    base = lambda P, ev: np.asarray(ev.distance, float)
     score = _staged_search().robust(short, base, 2, 0.05, seed=7, nthread=1)
     P = walk.params[None]
     ev = evaluate.evaluate_batch(P, short, nthread=1)
     E = np.random.RandomState(7).randn(2, 71)
-    want = (ev.t_sim + sum(evaluate.evaluate_batch(np.clip(P + 0.05 * e, LOWER, UPPER), short, nthread=1).t_sim
-                           for e in E)) / 3
+    variants = [evaluate.evaluate_batch(np.clip(P + 0.05 * e, LOWER, UPPER), short, nthread=1).distance for e in E]
+    assert all(abs(v[0] - ev.distance[0]) > 1e-3 for v in variants)  # the perturbations matter
     got = score(P, ev)
-    np.testing.assert_allclose(got, want)
+    np.testing.assert_allclose(got, (ev.distance + sum(variants)) / 3)
     np.testing.assert_array_equal(score(P, ev), got)
