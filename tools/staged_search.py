@@ -65,18 +65,18 @@ def speed_shaped(obj, weight: float):
     return score
 
 
-def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int):
-    """A score(P, ev) averaging base_score over the candidate and n fixed perturbations of it,
+def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, aggregate: str = "mean"):
+    """A score(P, ev) combining (mean, or max = worst) base_score over the candidate and n fixed perturbations of it,
     P + noise * E_j clipped to the bounds (E_j standard normal, drawn once from `seed`), so a
     knife-edge gait that falls after a 0.001 change of one gain ranks below a robust one."""
     E = np.random.RandomState(seed).randn(n, pathway.N_PARAMS)
 
     def score(P, ev):
-        total = base_score(P, ev)
+        scores = [base_score(P, ev)]
         for e in E:
             Pj = np.clip(P + noise * e, pathway.LOWER, pathway.UPPER)
-            total = total + base_score(Pj, evaluate_batch(Pj, preset, nthread=nthread))
-        return total / (n + 1)
+            scores.append(base_score(Pj, evaluate_batch(Pj, preset, nthread=nthread)))
+        return np.max(scores, axis=0) if aggregate == "max" else np.mean(scores, axis=0)
     return score
 
 
@@ -94,7 +94,7 @@ def stage_score(stage_preset, a, k):
     if base is None:
         base = lambda P, ev: np.asarray(ev.cost, float)
     return robust(stage_preset, base, a.robust_variants, a.robust_noise, seed=1000 + a.seed + k,
-                  nthread=a.workers or 1)
+                  nthread=a.workers or 1, aggregate=a.robust_aggregate)
 
 
 def main(argv=None) -> int:
@@ -123,6 +123,8 @@ def main(argv=None) -> int:
                          "for refining a preset that already passes, e.g. with --robust-variants")
     ap.add_argument("--robust-variants", type=int, default=0,
                     help="also simulate this many perturbed copies of every candidate and rank by the mean score")
+    ap.add_argument("--robust-aggregate", choices=("mean", "max"), default="mean",
+                    help="combine the candidate's and its variants' scores by their mean or their worst")
     ap.add_argument("--robust-noise", type=float, default=0.002, help="parameter noise of the variants")
     ap.add_argument("--early-v-tgt", type=float, default=None,
                     help="for sv = +-1 presets: run the lengthening stages with the target-speed objective "
