@@ -82,3 +82,22 @@ def test_preset_meets_its_row(name, thirty_seconds):
     assert not s["fell"] and s["t_sim"] >= 30.0 - 1e-6, f"{name} falls at {s['t_sim']} s"
     assert s["velocity"] is not None and speed_ok(s["velocity"]), f"{name}: velocity {s['velocity']} m/s"
     assert s["gait"] == klass, f"{name}: gait class {s['gait']!r}, expected {klass!r}"
+
+
+def test_walk_fwd_robust_walks_and_outlasts_walk_fwd_under_perturbations():
+    """walk_fwd_robust (the slider preset) walks 30 s, also at dt 0.5 ms, and more of 8 fixed
+    0.001-noise copies of it keep walking for 30 s than of walk_fwd (README, 'Gait presets')."""
+    import numpy as np
+
+    from reflexcore.evaluate import evaluate_batch
+    from reflexcore.pathway import LOWER, UPPER
+    rob, fra = load_preset("walk_fwd_robust"), load_preset("walk_fwd")
+    r = simulate(rob.params, rob.qpos_si(), rob.qvel_si(), 30.0)
+    s = summarize(r, rob.objective)
+    assert not s["fell"] and s["gait"] == "walk" and 1.0 < s["velocity"] < 1.3
+    half = evaluate_batch(rob.params[None], rob, timestep=0.0005)
+    assert half.t_sim[0] >= 30.0 - 1e-6
+    noise = 0.001 * np.random.RandomState(0).randn(8, 71)
+    alive = {p.name: int(np.sum(evaluate_batch(np.clip(p.params + noise, LOWER, UPPER), p).t_sim >= 30.0 - 1e-6))
+             for p in (rob, fra)}
+    assert alive["walk_fwd_robust"] > alive["walk_fwd"], alive
