@@ -3,8 +3,8 @@
 - walk_fwd: SCONE's InitStateH0918Gait10 walking state (presets/walk_fwd.toml).
 - walk_bkw: the same pose with every velocity reversed: a forward stride played backwards is a
   backward stride (time reversal), so the start already moves the way the gait should.
-- hop_fwd / hop_bkw: both legs in the same pose (in phase), knees and hips flexed for take-off,
-  trunk leaning into the direction of travel, horizontal velocity +-1.2 m/s.
+- hop_fwd / hop_bkw: both legs in the same pose (in phase) at the apex of a flight phase (see
+  hop()), horizontal velocity +-1.2 m/s.
 - run: a mid-stance running pose (stance leg slightly flexed, swing leg knee flexed ~90 deg),
   trunk forward, 3.0 m/s.
 All start from the same initial mean of the 71 parameters (presets/initial_mean.toml, the paper's
@@ -29,9 +29,13 @@ TABLE3 = {  # PAPER.md section 4, Table 3
 
 
 def hop(direction: int) -> tuple[dict, dict]:
-    lean = -15.0 if direction > 0 else 0.0
-    leg = {"hip_flexion": 25.0, "knee_angle": -40.0, "ankle_angle": 10.0}
-    pos = {"pelvis_tilt": lean, "pelvis_tx": 0.0, "pelvis_ty": 0.86}
+    """Both legs together at the apex of a flight phase: legs nearly straight, feet plantarflexed
+    for a forefoot landing, pelvis 0.98 m, moving +-1.2 m/s. Of 60 random draws (sigma 0.2) around
+    the initial mean, the best survived 1.44 s from this start and 0.62 s from a crouch on the
+    ground (knees 40 deg), which last session's hop search never got past."""
+    lean = -5.0 if direction > 0 else 0.0
+    leg = {"hip_flexion": 15.0, "knee_angle": -10.0, "ankle_angle": -10.0}
+    pos = {"pelvis_tilt": lean, "pelvis_tx": 0.0, "pelvis_ty": 0.98}
     vel = {"pelvis_tilt": 0.0, "pelvis_tx": 1.2 * direction, "pelvis_ty": 0.0}
     for s in "rl":
         for j, v in leg.items():
@@ -56,8 +60,8 @@ def main() -> int:
     designs = {
         "walk_bkw": (dict(walk.init_positions), {k: -v for k, v in walk.init_velocities.items()},
                      "Walk Bkw objective; SCONE's walking pose with all velocities reversed (time reversal)."),
-        "hop_fwd": (*hop(+1), "Hop Fwd objective (maximise forward speed); both legs in phase, crouched, 1.2 m/s."),
-        "hop_bkw": (*hop(-1), "Hop Bkw objective (maximise backward speed); both legs in phase, crouched, -1.2 m/s."),
+        "hop_fwd": (*hop(+1), "Hop Fwd objective (maximise forward speed); both legs in phase at the apex of a flight, 1.2 m/s."),
+        "hop_bkw": (*hop(-1), "Hop Bkw objective (maximise backward speed); both legs in phase at the apex of a flight, -1.2 m/s."),
         "run": (*run_state(), "Run objective (maximise forward speed, as Hop Fwd); mid-stance running pose at 3 m/s."),
     }
     for name, (pos, vel, text) in designs.items():
