@@ -3,6 +3,7 @@ threads and from the Dask backend, clear errors, CLI, provenance, background job
 (0.5-1 s) and few generations keep this under ~2 minutes on 2 cores."""
 import argparse
 import csv
+import functools
 import json
 import os
 import signal
@@ -533,6 +534,7 @@ def test_score_hook_ranks_by_the_given_cost(walk):
     assert r.best_cost == -float(again.t_sim[0]) and r.best_cost < -0.5
 
 
+@functools.cache
 def _staged_search():
     import importlib.util
     spec = importlib.util.spec_from_file_location("staged_search", ROOT / "tools" / "staged_search.py")

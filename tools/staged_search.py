@@ -34,18 +34,19 @@ import numpy as np
 
 from reflexcore import pathway
 from reflexcore.evaluate import evaluate_batch
+from reflexcore.objective import PENALTY
 from reflexcore.optimize import OptimizeSettings, load_checkpoint, optimize
 from reflexcore.preset import load_preset, save_preset
 
 
-def good_enough(preset, params, t_max: float, fraction: float) -> tuple[bool, float, float]:
-    """(passes, t_sim, velocity) of params under the stage objective: survives t_max at speed
+def good_enough(preset, params, t_max: float, fraction: float) -> tuple[bool, float, float, float]:
+    """(passes, t_sim, velocity, J) of params under the stage objective: survives t_max at speed
     (>= fraction of the target speed for sv = 0, >= fraction m/s in the right direction for sv = +-1)."""
     ev = evaluate_batch(params[None, :], preset, nthread=1)
     t_sim, v = float(ev.t_sim[0]), float(ev.distance[0]) / t_max
     obj = preset.objective
     sign, need = (np.sign(obj.v_tgt), fraction * abs(obj.v_tgt)) if obj.sv == 0 else (obj.sv, fraction)
-    return bool(t_sim >= t_max - 1e-6 and sign * v >= need), t_sim, v
+    return bool(t_sim >= t_max - 1e-6 and sign * v >= need), t_sim, v, float(ev.cost[0])
 
 
 def speed_shaped(obj, weight: float):
@@ -61,7 +62,7 @@ def speed_shaped(obj, weight: float):
         survival = 1.0 - np.asarray(ev.t_sim, float) / obj.t_max
         speed = np.asarray(ev.j_vel, float) - survival
         j = obj.w_vel * (weight * speed + survival)
-        return np.where(np.isfinite(j) & (np.asarray(ev.cost) < 1e8), j, ev.cost)
+        return np.where(np.isfinite(j) & (np.asarray(ev.cost) < PENALTY), j, ev.cost)
     return score
 
 
@@ -169,7 +170,7 @@ def main(argv=None) -> int:
                     print(f"[stage {k}.{attempt}] sigma {ev['sigma']:.4f} < {a.min_sigma}: restarting", flush=True)
                     stop.set()
                     return
-                ok, t_sim, v = good_enough(_p, np.asarray(ev["best_params"]), _t, a.speed_fraction)
+                ok, t_sim, v, _ = good_enough(_p, np.asarray(ev["best_params"]), _t, a.speed_fraction)
                 print(f"[stage {k}.{attempt} t_max={_t:g}] gen {ev['generation']} best {ev['best']:.3f} "
                       f"t_sim {t_sim:.2f} v {v:.2f} sigma {ev['sigma']:.3f}", flush=True)
                 if ok and not a.refine:
@@ -188,13 +189,12 @@ def main(argv=None) -> int:
                       f"{best_earlier['best_cost']:.3f}; keeping that one", flush=True)
             else:
                 params, best_j = res.best_params, res.best_cost
-            if effort:  # the full objective may prefer an early fall (no effort counted); keep a survivor
-                ok, t_sim, v = good_enough(stage_preset, params, t_max, a.speed_fraction)
-                if not ok:
-                    print(f"stage {k} (full objective): its best falls or is slow (t_sim {t_sim:.2f} s, v {v:.2f} m/s); "
-                          f"keeping the effort-free survivor", flush=True)
-                    params, best_j = np.asarray(done[-1]["params"], float), res.best_cost
-            _, t_sim, v = good_enough(stage_preset, params, t_max, a.speed_fraction)
+            ok, t_sim, v, _ = good_enough(stage_preset, params, t_max, a.speed_fraction)
+            if effort and not ok:  # the full objective may prefer an early fall (no effort counted)
+                print(f"stage {k} (full objective): its best falls or is slow (t_sim {t_sim:.2f} s, v {v:.2f} m/s); "
+                      f"keeping the effort-free survivor", flush=True)
+                params = np.asarray(done[-1]["params"], float)
+                ok, t_sim, v, best_j = good_enough(stage_preset, params, t_max, a.speed_fraction)  # J: full objective
             record = {"stage": k, "attempt": attempt, "t_max": t_max, "effort": effort, "seed": settings.seed,
                       "J": best_j, "speed_weight": 1.0 if effort or start.objective.sv != 0 else a.speed_weight,
                       "generations": res.generations, "evaluations": res.evaluations,
