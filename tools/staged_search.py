@@ -159,17 +159,23 @@ def main(argv=None) -> int:
                                         window=a.window)
             stop = threading.Event()
             reached = {}
+            checked = {"best": None}  # the criterion depends only on the best so far: test each new best once
 
             def progress(ev, _p=stage_preset, _t=t_max, _eff=effort):
-                if ev.get("done") or ev["generation"] % 5:
+                if ev.get("done"):
                     return
                 if _eff:
-                    print(f"[stage {k} full objective] gen {ev['generation']} best {ev['best']:.3f} sigma {ev['sigma']:.3f}", flush=True)
+                    if ev["generation"] % 5 == 0:
+                        print(f"[stage {k} full objective] gen {ev['generation']} best {ev['best']:.3f} sigma {ev['sigma']:.3f}", flush=True)
                     return
                 if ev["sigma"] < a.min_sigma:  # collapsed without reaching the criterion: restart wider
                     print(f"[stage {k}.{attempt}] sigma {ev['sigma']:.4f} < {a.min_sigma}: restarting", flush=True)
                     stop.set()
                     return
+                new_best = checked["best"] is None or ev["best"] < checked["best"]
+                if not new_best and ev["generation"] % 5:
+                    return
+                checked["best"] = ev["best"]
                 ok, t_sim, v, _ = good_enough(_p, np.asarray(ev["best_params"]), _t, a.speed_fraction)
                 print(f"[stage {k}.{attempt} t_max={_t:g}] gen {ev['generation']} best {ev['best']:.3f} "
                       f"t_sim {t_sim:.2f} v {v:.2f} sigma {ev['sigma']:.3f}", flush=True)
