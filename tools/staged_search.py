@@ -202,7 +202,7 @@ def main(argv=None) -> int:
                 params = np.asarray(done[-1]["params"], float)
                 ok, t_sim, v, best_j = good_enough(stage_preset, params, t_max, a.speed_fraction)  # J: full objective
             record = {"stage": k, "attempt": attempt, "t_max": t_max, "effort": effort, "seed": settings.seed,
-                      "J": best_j, "speed_weight": 1.0 if effort or start.objective.sv != 0 else a.speed_weight,
+                      "J": best_j, "speed_weight": 1.0 if effort or obj.sv != 0 else a.speed_weight,
                       "generations": res.generations, "evaluations": res.evaluations,
                       "wall_s": round(res.wall_s, 1), "stop": "criterion" if reached else res.stop_reason,
                       "t_sim": t_sim, "velocity": v, "params": params.tolist()}
