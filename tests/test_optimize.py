@@ -585,3 +585,24 @@ def test_robust_score_is_the_mean_over_fixed_perturbations(walk):
     got = score(P, ev)
     np.testing.assert_allclose(got, (ev.distance + sum(variants)) / 3)
     np.testing.assert_array_equal(score(P, ev), got)
+
+
+def test_staged_search_passes_a_stage_at_its_first_new_best_and_records_its_speed_weight(tmp_path):
+    """End to end on hop_fwd: its lengthening stage (--early-v-tgt, so sv = 0) is passed by generation 1's
+    best (the criterion is tested on every new best, not every 5th generation), its record says the
+    speed weight it used (2, not 1), and the written preset keeps the paper's Hop Fwd objective."""
+    import json
+    from reflexcore.preset import load_preset
+    out = tmp_path / "hop.toml"
+    rc = _staged_search().main(["hop_fwd", str(out), "--stages", "0.4", "--popsize", "4", "--workers", "1",
+                                "--sigma", "0.001", "--early-v-tgt", "1.2", "--speed-weight", "2",
+                                "--speed-fraction", "0.1", "--final-generations", "1", "--hours", "0.1",
+                                "--workdir", str(tmp_path / "work")])
+    assert rc == 0
+    lengthen, final = json.loads((tmp_path / "work" / "stages.json").read_text())
+    assert (lengthen["stop"], lengthen["generations"], lengthen["speed_weight"]) == ("criterion", 1, 2.0)
+    assert lengthen["t_sim"] >= 0.4 - 1e-6 and lengthen["velocity"] >= 0.12
+    assert final["effort"] and final["speed_weight"] == 1.0
+    shipped = load_preset(out)
+    assert shipped.objective == load_preset("hop_fwd").objective
+    assert [s["stage"] for s in shipped.meta["search"]["stages"]] == [0, 1]
