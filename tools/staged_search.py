@@ -159,7 +159,7 @@ def main(argv=None) -> int:
                                         window=a.window)
             stop = threading.Event()
             reached = {}
-            checked = {"best": None}  # the criterion depends only on the best so far: test each new best once
+            checked = {}  # the criterion depends only on the best so far: simulate each new best once
 
             def progress(ev, _p=stage_preset, _t=t_max, _eff=effort):
                 if ev.get("done"):
@@ -172,11 +172,11 @@ def main(argv=None) -> int:
                     print(f"[stage {k}.{attempt}] sigma {ev['sigma']:.4f} < {a.min_sigma}: restarting", flush=True)
                     stop.set()
                     return
-                new_best = checked["best"] is None or ev["best"] < checked["best"]
-                if not new_best and ev["generation"] % 5:
+                if checked.get("best") != ev["best"]:
+                    checked.update(best=ev["best"], result=good_enough(_p, np.asarray(ev["best_params"]), _t, a.speed_fraction))
+                elif ev["generation"] % 5:
                     return
-                checked["best"] = ev["best"]
-                ok, t_sim, v, _ = good_enough(_p, np.asarray(ev["best_params"]), _t, a.speed_fraction)
+                ok, t_sim, v, _ = checked["result"]
                 print(f"[stage {k}.{attempt} t_max={_t:g}] gen {ev['generation']} best {ev['best']:.3f} "
                       f"t_sim {t_sim:.2f} v {v:.2f} sigma {ev['sigma']:.3f}", flush=True)
                 if ok and not a.refine:
