@@ -32,11 +32,12 @@ from pathlib import Path
 
 import numpy as np
 
-from reflexcore import pathway
+from reflexcore import pathway, stability
 from reflexcore.evaluate import evaluate_batch
 from reflexcore.objective import PENALTY
 from reflexcore.optimize import OptimizeSettings, load_checkpoint, optimize
 from reflexcore.preset import load_preset, save_preset
+from reflexcore.simulator import BatchSimulator
 
 
 def good_enough(preset, params, t_max: float, fraction: float) -> tuple[bool, float, float, float]:
@@ -81,6 +82,27 @@ def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, ag
     return score
 
 
+def stability_shaped(preset, base_score, weight: float, nthread: int):
+    """A score(P, ev): base_score + weight x the stride-to-stride growth of a tiny perturbation
+    (reflexcore.stability: log|Floquet multiplier|, clipped to [-1, NO_ESTIMATE]), so that among
+    candidates that survive equally long, the one nearer a stable limit cycle ranks first. A chaotic
+    hop (growth ~1 per hop, fall-time spread 2.8-4.3 s under 0.001 noise) is otherwise only luck.
+    The time after a fall counts as NO_ESTIMATE growth: a candidate that falls at once with twins
+    that agree must not beat a long survivor."""
+    sims = {}
+
+    def score(P, ev):
+        n = P.shape[0]
+        if n not in sims:
+            sims[n] = BatchSimulator(2 * n, nthread=nthread)
+        obj = preset.objective
+        g = np.clip(stability.twin_growth(sims[n], P, preset.qpos_si(), preset.qvel_si(), obj.t_max),
+                    -1.0, stability.NO_ESTIMATE)
+        alive = np.clip(np.asarray(ev.t_sim, float) / obj.t_max, 0.0, 1.0)
+        return base_score(P, ev) + weight * (alive * g + (1.0 - alive) * stability.NO_ESTIMATE)
+    return score
+
+
 def best_attempt(work: Path, k: int, attempt: int) -> dict | None:
     """The checkpoint state of the best (lowest J) of stage k's attempts before `attempt`, or None."""
     states = [load_checkpoint(c) for j in range(attempt) if (c := work / f"stage{k}.{j}.ckpt").exists()]
@@ -90,12 +112,16 @@ def best_attempt(work: Path, k: int, attempt: int) -> dict | None:
 def stage_score(stage_preset, a, k):
     """The score of a lengthening stage: speed-weighted, averaged over perturbed variants if asked."""
     base = speed_shaped(stage_preset.objective, a.speed_weight)
-    if a.robust_variants <= 0:
+    if a.robust_variants <= 0 and a.stability_weight <= 0:
         return base
     if base is None:
         base = lambda P, ev: np.asarray(ev.cost, float)
-    return robust(stage_preset, base, a.robust_variants, a.robust_noise, seed=1000 + a.seed + k,
-                  nthread=a.workers or 1, aggregate=a.robust_aggregate)
+    if a.robust_variants > 0:
+        base = robust(stage_preset, base, a.robust_variants, a.robust_noise, seed=1000 + a.seed + k,
+                      nthread=a.workers or 1, aggregate=a.robust_aggregate)
+    if a.stability_weight > 0:
+        base = stability_shaped(stage_preset, base, a.stability_weight, nthread=a.workers or 1)
+    return base
 
 
 def main(argv=None) -> int:
@@ -127,6 +153,9 @@ def main(argv=None) -> int:
     ap.add_argument("--robust-aggregate", choices=("mean", "max"), default="mean",
                     help="combine the candidate's and its variants' scores by their mean or their worst")
     ap.add_argument("--robust-noise", type=float, default=0.002, help="parameter noise of the variants")
+    ap.add_argument("--stability-weight", type=float, default=0.0,
+                    help="add this x the stride-to-stride growth of a tiny perturbation (log|Floquet multiplier|, "
+                         "reflexcore.stability) to every lengthening stage's score: ranks stable cycles above lucky trajectories")
     ap.add_argument("--early-v-tgt", type=float, default=None,
                     help="for sv = +-1 presets: run the lengthening stages with the target-speed objective "
                          "(sv = 0, this v_tgt), which rewards survival; the final stage uses the preset's objective")

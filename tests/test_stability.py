@@ -1,0 +1,91 @@
+"""Orbital stability (reflexcore.stability): the section, the robust growth slope, and the hop's measured
+instability as a property of its orbit (the same growth for perturbations 100x apart)."""
+import importlib.util
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from reflexcore import stability
+from reflexcore.preset import load_preset
+from reflexcore.simulator import BatchSimulator
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_touchdown_states_interpolate_the_crossing():
+    """States linear in time are recovered exactly at the interpolated upward GRF crossing."""
+    t = np.arange(0, 1, 0.01)
+    coords = np.outer(t, np.arange(1, 10.0))
+    vel = np.outer(t, -np.arange(1, 10.0))
+    g = np.where(t < 0.5, 0.0, 100.0 * (t - 0.5) + 1.0) + np.where(t > 0.8, -1e3, 0)  # one rise at 0.495..0.5
+    g = np.maximum(g, 0)
+    X = stability.touchdown_states(coords, vel, g, threshold_n=0.5)
+    assert X.shape == (1, 17)
+    # crossing between samples 49 (g = 0) and 50 (g = 1): at fraction 0.5, t = 0.495 s
+    q = np.delete(np.arange(1, 10.0), 1) * 0.495
+    np.testing.assert_allclose(X[0], np.concatenate([q, 0.1 * -np.arange(1, 10.0) * 0.495]))
+
+
+def test_growth_is_the_log_multiplier_and_a_one_stride_jump_does_not_count():
+    """Distances d0 mu^k give ln(mu) exactly; the same sequence with one 50x jump (a contact event one
+    step earlier in one twin) keeps a slope near 0 where least squares would read growth."""
+    rng = np.random.RandomState(0)
+    e = rng.randn(17)
+    e /= np.linalg.norm(e)
+    a = np.zeros((12, 17))
+    b = a + np.outer(1e-5 * 1.8 ** np.arange(12), e)
+    assert stability.growth_per_stride(a, b) == pytest.approx(math.log(1.8), rel=1e-9)
+    flat = a + np.outer(np.where(np.arange(12) < 3, 1e-4, 5e-3), e)
+    g = stability.growth_per_stride(a, flat)
+    d = np.linalg.norm(flat - a, axis=1)[1:]
+    lsq = np.polyfit(np.arange(d.size), np.log(d), 1)[0]
+    assert abs(g) < 0.05 < lsq
+
+
+def test_growth_stops_at_the_cap_and_needs_enough_strides():
+    """Only strides before the distance passes CAP count; fewer than MIN_STRIDES give NO_ESTIMATE."""
+    e = np.eye(17)[0]
+    a = np.zeros((10, 17))
+    # growth 2x per stride until the cap, then a saturated, shrinking tail that must not count
+    d = np.array([1e-4, 2e-4, 4e-4, 8e-4, 1.6e-3, 3.2e-3, 0.5, 0.3, 0.2, 0.1])
+    assert stability.growth_per_stride(a, a + np.outer(d, e)) == pytest.approx(math.log(2))
+    short = np.array([1e-4, 2e-4, 4e-4, 0.5, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4])
+    assert stability.growth_per_stride(a, a + np.outer(short, e)) == stability.NO_ESTIMATE
+    assert stability.growth_per_stride(a[:3], a[:3]) == stability.NO_ESTIMATE
+
+
+@pytest.fixture(scope="module")
+def hop():
+    return load_preset("hop_fwd")
+
+
+def test_hop_fwd_is_orbitally_unstable_whatever_the_perturbation_size(hop):
+    """The shipped hop_fwd (it falls at 2.8-4.3 s under 0.001 parameter noise, README) grows a perturbation
+    by e^~1 per hop; the estimate is the orbit's, not the probe's: perturbations of 1e-4, 1e-5 and 1e-6
+    (two directions each) agree within 0.1."""
+    sim = BatchSimulator(2, nthread=1)
+    g = [float(stability.twin_growth(sim, hop.params, hop.qpos_si(), hop.qvel_si(), 6.0, eps=eps, seed=s)[0])
+         for eps in (1e-4, 1e-5, 1e-6) for s in (0, 1)]
+    assert min(g) > 0.7
+    assert max(g) - min(g) < 0.1
+
+
+def test_stability_score_counts_the_time_after_a_fall_as_unstable(hop):
+    """staged_search.stability_shaped: a candidate that falls at once (the initial mean, 0.8 s) ranks below
+    the hopper that survives the whole t_max, and the survivor's extra term is exactly weight x growth."""
+    import dataclasses
+    from reflexcore import evaluate
+    spec = importlib.util.spec_from_file_location("staged_search", ROOT / "tools" / "staged_search.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    short = dataclasses.replace(hop, objective=dataclasses.replace(hop.objective, t_max=4.0))
+    P = np.stack([hop.params, load_preset("initial_mean").params])
+    ev = evaluate.evaluate_batch(P, short, nthread=1)
+    assert ev.t_sim[0] == pytest.approx(4.0) and ev.t_sim[1] < 1.0
+    zero = lambda P, ev: np.zeros(len(P))
+    s = mod.stability_shaped(short, zero, 10.0, nthread=1)(P, ev)
+    g = stability.twin_growth(BatchSimulator(4, nthread=1), P, hop.qpos_si(), hop.qvel_si(), 4.0)
+    assert s[0] == pytest.approx(10.0 * np.clip(g[0], -1, stability.NO_ESTIMATE))
+    assert s[0] < s[1]
