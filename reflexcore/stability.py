@@ -51,9 +51,11 @@ def growth_per_stride(states_a: np.ndarray, states_b: np.ndarray, cap: float = C
     return float(np.median((np.log(d[j]) - np.log(d[i])) / (j - i)))
 
 
-def twin_growth(sim, params, coords, velocities, t_end: float, *, eps: float = EPS, seed: int = 0) -> np.ndarray:
-    """growth_per_stride of every row of params (N, 71) from one initial state, simulated as 2N twins
-    on `sim` (a BatchSimulator of nsim = 2N) to t_end (s) or a fall."""
+def twin_growth(sim, params, coords, velocities, t_end: float, *, eps: float = EPS,
+                seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(growth_per_stride, survival time of the first twin to fall, s) of every row of params (N, 71)
+    from one initial state, simulated as 2N twins on `sim` (a BatchSimulator of nsim = 2N) to t_end
+    (s) or a fall."""
     P = np.atleast_2d(np.asarray(params, float))
     n = P.shape[0]
     if sim.nsim != 2 * n:
@@ -70,4 +72,5 @@ def twin_growth(sim, params, coords, velocities, t_end: float, *, eps: float = E
         rec = sim.rec[i, : int(sim.rec_i[i])]
         return touchdown_states(rec[:, kernel.REC_Q:kernel.REC_Q + 9], rec[:, kernel.REC_QD:kernel.REC_QD + 9],
                                 rec[:, kernel.REC_GRF + 1], th)
-    return np.array([growth_per_stride(states(i), states(n + i)) for i in range(n)])
+    growth = np.array([growth_per_stride(states(i), states(n + i)) for i in range(n)])
+    return growth, np.minimum(sim.t_sim[:n], sim.t_sim[n:])

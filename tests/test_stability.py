@@ -66,7 +66,7 @@ def test_hop_fwd_is_orbitally_unstable_whatever_the_perturbation_size(hop):
     by e^~1 per hop; the estimate is the orbit's, not the probe's: perturbations of 1e-4, 1e-5 and 1e-6
     (two directions each) agree within 0.1."""
     sim = BatchSimulator(2, nthread=1)
-    g = [float(stability.twin_growth(sim, hop.params, hop.qpos_si(), hop.qvel_si(), 6.0, eps=eps, seed=s)[0])
+    g = [float(stability.twin_growth(sim, hop.params, hop.qpos_si(), hop.qvel_si(), 6.0, eps=eps, seed=s)[0][0])
          for eps in (1e-4, 1e-5, 1e-6) for s in (0, 1)]
     assert min(g) > 0.7
     assert max(g) - min(g) < 0.1
@@ -86,6 +86,14 @@ def test_stability_score_counts_the_time_after_a_fall_as_unstable(hop):
     assert ev.t_sim[0] == pytest.approx(4.0) and ev.t_sim[1] < 1.0
     zero = lambda P, ev: np.zeros(len(P))
     s = mod.stability_shaped(short, zero, 10.0, nthread=1)(P, ev)
-    g = stability.twin_growth(BatchSimulator(4, nthread=1), P, hop.qpos_si(), hop.qvel_si(), 4.0)
+    g, t_twin = stability.twin_growth(BatchSimulator(4, nthread=1), P, hop.qpos_si(), hop.qvel_si(), 4.0)
+    assert t_twin[0] == pytest.approx(4.0) and t_twin[1] < 1.0
     assert s[0] == pytest.approx(10.0 * np.clip(g[0], -1, stability.NO_ESTIMATE))
     assert s[0] < s[1]
+    # over a 12 s horizon the hopper's twins fall (at ~4 s, README), and the lost time counts as unstable
+    g12, t12 = stability.twin_growth(BatchSimulator(2, nthread=1), P[:1], hop.qpos_si(), hop.qvel_si(), 12.0)
+    assert t12[0] < 12.0
+    s12 = mod.stability_shaped(short, zero, 10.0, nthread=1, horizon=12.0)(P[:1], ev)
+    alive = t12[0] / 12.0
+    assert s12[0] == pytest.approx(10.0 * (alive * np.clip(g12[0], -1, 3) + (1 - alive) * stability.NO_ESTIMATE))
+    assert s12[0] > s[0]

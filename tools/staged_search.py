@@ -82,23 +82,25 @@ def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, ag
     return score
 
 
-def stability_shaped(preset, base_score, weight: float, nthread: int):
+def stability_shaped(preset, base_score, weight: float, nthread: int, horizon: float | None = None):
     """A score(P, ev): base_score + weight x the stride-to-stride growth of a tiny perturbation
     (reflexcore.stability: log|Floquet multiplier|, clipped to [-1, NO_ESTIMATE]), so that among
     candidates that survive equally long, the one nearer a stable limit cycle ranks first. A chaotic
     hop (growth ~1 per hop, fall-time spread 2.8-4.3 s under 0.001 noise) is otherwise only luck.
-    The time after a fall counts as NO_ESTIMATE growth: a candidate that falls at once with twins
-    that agree must not beat a long survivor."""
+    The twins run to `horizon` (s, default the stage's t_max; longer, so that a stage cannot be
+    passed by a gait tuned to fall just after its t_max), and the part of it after the first twin
+    falls counts as NO_ESTIMATE growth: a candidate that falls at once with twins that agree must
+    not beat a long survivor."""
     sims = {}
+    h = float(horizon or preset.objective.t_max)
 
     def score(P, ev):
         n = P.shape[0]
         if n not in sims:
             sims[n] = BatchSimulator(2 * n, nthread=nthread)
-        obj = preset.objective
-        g = np.clip(stability.twin_growth(sims[n], P, preset.qpos_si(), preset.qvel_si(), obj.t_max),
-                    -1.0, stability.NO_ESTIMATE)
-        alive = np.clip(np.asarray(ev.t_sim, float) / obj.t_max, 0.0, 1.0)
+        g, t_twin = stability.twin_growth(sims[n], P, preset.qpos_si(), preset.qvel_si(), h)
+        g = np.clip(g, -1.0, stability.NO_ESTIMATE)
+        alive = np.clip(t_twin / h, 0.0, 1.0)
         return base_score(P, ev) + weight * (alive * g + (1.0 - alive) * stability.NO_ESTIMATE)
     return score
 
@@ -120,7 +122,8 @@ def stage_score(stage_preset, a, k):
         base = robust(stage_preset, base, a.robust_variants, a.robust_noise, seed=1000 + a.seed + k,
                       nthread=a.workers or 1, aggregate=a.robust_aggregate)
     if a.stability_weight > 0:
-        base = stability_shaped(stage_preset, base, a.stability_weight, nthread=a.workers or 1)
+        base = stability_shaped(stage_preset, base, a.stability_weight, nthread=a.workers or 1,
+                                horizon=max(a.stability_horizon, stage_preset.objective.t_max))
     return base
 
 
@@ -156,6 +159,8 @@ def main(argv=None) -> int:
     ap.add_argument("--stability-weight", type=float, default=0.0,
                     help="add this x the stride-to-stride growth of a tiny perturbation (log|Floquet multiplier|, "
                          "reflexcore.stability) to every lengthening stage's score: ranks stable cycles above lucky trajectories")
+    ap.add_argument("--stability-horizon", type=float, default=0.0,
+                    help="simulated time of the stability twins (s; at least the stage's t_max)")
     ap.add_argument("--early-v-tgt", type=float, default=None,
                     help="for sv = +-1 presets: run the lengthening stages with the target-speed objective "
                          "(sv = 0, this v_tgt), which rewards survival; the final stage uses the preset's objective")
