@@ -10,10 +10,12 @@ cycle keeps forever. Only strides before the distance first exceeds `cap` count 
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from . import kernel
-from .gait import CONTACT_THRESHOLD_BW
+from .gait import CONTACT_THRESHOLD_BW, contact, heel_strikes
 from .names import COORDS
 from .objective import effort_window
 
@@ -24,16 +26,22 @@ EPS = 1e-4            # rad/s (m/s): size of the twins' initial-velocity perturb
 CAP = 0.2             # section distance where the linear regime ends
 NO_ESTIMATE = 3.0     # slope reported with fewer than MIN_STRIDES comparable touchdowns (unknown: rank as unstable)
 MIN_STRIDES = 4
+NO_RESIDUAL = 1.0     # cycle_residual reported with too few strides (a fall: rank as far from a cycle)
 
 
-def touchdown_states(coords, velocities, grf_y, threshold_n: float) -> np.ndarray:
-    """(K, 17) section states at every upward crossing of grf_y (N) through threshold_n, linearly
-    interpolated between samples; coords/velocities (T, 9) in COORDS order."""
+def touchdown_states(time, coords, velocities, grf_y, threshold_n: float) -> np.ndarray:
+    """(K, 17) section states at every heel strike of gait.contact (chatter filtered, so one per
+    stride), interpolated to where grf_y (N) crosses threshold_n; time (T,) s, coords/velocities
+    (T, 9) in COORDS order."""
     g = np.asarray(grf_y, float)
-    up = np.flatnonzero((g[:-1] < threshold_n) & (g[1:] >= threshold_n))
+    h = heel_strikes(contact(time, g, threshold_n))
     X = np.concatenate([np.asarray(coords, float)[:, _Q], VELOCITY_SCALE * np.asarray(velocities, float)], axis=1)
-    w = ((threshold_n - g[up]) / (g[up + 1] - g[up]))[:, None]
-    return X[up] * (1.0 - w) + X[up + 1] * w
+    if h.size == 0:
+        return X[:0]
+    lo, hi = g[h - 1], g[h]
+    w = np.where((lo < threshold_n) & (hi > lo), (threshold_n - lo) / np.where(hi > lo, hi - lo, 1.0), 1.0)
+    w = np.clip(w, 0.0, 1.0)[:, None]
+    return X[h - 1] * (1.0 - w) + X[h] * w
 
 
 def growth_per_stride(states_a: np.ndarray, states_b: np.ndarray, cap: float = CAP) -> float:
@@ -51,11 +59,27 @@ def growth_per_stride(states_a: np.ndarray, states_b: np.ndarray, cap: float = C
     return float(np.median((np.log(d[j]) - np.log(d[i])) / (j - i)))
 
 
-def twin_growth(sim, params, coords, velocities, t_end: float, *, eps: float = EPS,
-                seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """(growth_per_stride, survival time of the first twin to fall, s) of every row of params (N, 71)
-    from one initial state, simulated as 2N twins on `sim` (a BatchSimulator of nsim = 2N) to t_end
-    (s) or a fall."""
+def cycle_residual(states: np.ndarray) -> float:
+    """RMS of the stride-to-stride change ||x_{k+1} - x_k|| of the section state over touchdowns
+    k >= 1 (section units: rad, m, 0.1 s x rad/s): 0 on a period-1 limit cycle. It sees what the
+    twins cannot, a slow drift shared by both (a hop whose joints repeat exactly while the trunk
+    pitches a few degrees further every hop until it falls). NO_RESIDUAL with fewer than 3 changes."""
+    dx = np.linalg.norm(np.diff(np.asarray(states, float)[1:], axis=0), axis=1)
+    return float(np.sqrt(np.mean(dx ** 2))) if dx.size >= 3 else NO_RESIDUAL
+
+
+@dataclass
+class Twins:
+    """Outcome of twin_growth, arrays of shape (N,)."""
+
+    growth: np.ndarray    # growth_per_stride (log|mu| per stride)
+    survival: np.ndarray  # s, when the first of the two twins fell (t_end if neither did)
+    residual: np.ndarray  # cycle_residual of the first twin
+
+
+def twin_growth(sim, params, coords, velocities, t_end: float, *, eps: float = EPS, seed: int = 0) -> Twins:
+    """Twins of every row of params (N, 71) from one initial state, simulated as 2N runs on `sim`
+    (a BatchSimulator of nsim = 2N) to t_end (s) or a fall."""
     P = np.atleast_2d(np.asarray(params, float))
     n = P.shape[0]
     if sim.nsim != 2 * n:
@@ -70,7 +94,8 @@ def twin_growth(sim, params, coords, velocities, t_end: float, *, eps: float = E
 
     def states(i):
         rec = sim.rec[i, : int(sim.rec_i[i])]
-        return touchdown_states(rec[:, kernel.REC_Q:kernel.REC_Q + 9], rec[:, kernel.REC_QD:kernel.REC_QD + 9],
-                                rec[:, kernel.REC_GRF + 1], th)
-    growth = np.array([growth_per_stride(states(i), states(n + i)) for i in range(n)])
-    return growth, np.minimum(sim.t_sim[:n], sim.t_sim[n:])
+        return touchdown_states(np.arange(len(rec)) * sim.rec_every * sim.dt, rec[:, kernel.REC_Q:kernel.REC_Q + 9],
+                                rec[:, kernel.REC_QD:kernel.REC_QD + 9], rec[:, kernel.REC_GRF + 1], th)
+    a = [states(i) for i in range(n)]
+    growth = np.array([growth_per_stride(a[i], states(n + i)) for i in range(n)])
+    return Twins(growth, np.minimum(sim.t_sim[:n], sim.t_sim[n:]), np.array([cycle_residual(x) for x in a]))

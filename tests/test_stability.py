@@ -21,7 +21,8 @@ def test_touchdown_states_interpolate_the_crossing():
     vel = np.outer(t, -np.arange(1, 10.0))
     g = np.where(t < 0.5, 0.0, 100.0 * (t - 0.5) + 1.0) + np.where(t > 0.8, -1e3, 0)  # one rise at 0.495..0.5
     g = np.maximum(g, 0)
-    X = stability.touchdown_states(coords, vel, g, threshold_n=0.5)
+    g[70:72] = 0.0  # a 20 ms dip in the contact: chatter, not a new touchdown
+    X = stability.touchdown_states(t, coords, vel, g, threshold_n=0.5)
     assert X.shape == (1, 17)
     # crossing between samples 49 (g = 0) and 50 (g = 1): at fraction 0.5, t = 0.495 s
     q = np.delete(np.arange(1, 10.0), 1) * 0.495
@@ -44,6 +45,18 @@ def test_growth_is_the_log_multiplier_and_a_one_stride_jump_does_not_count():
     assert abs(g) < 0.05 < lsq
 
 
+def test_cycle_residual_is_zero_on_a_cycle_and_sees_a_shared_drift():
+    """A repeating section state has residual 0 (the transient first touchdown aside); a pitch drift of
+    0.05 rad per stride, the same in both twins, has residual 0.05 while their growth sees nothing."""
+    x = np.tile(np.linspace(0.1, 1.7, 17), (9, 1))
+    x[0] += 1.0
+    assert stability.cycle_residual(x) == pytest.approx(0.0, abs=1e-12)
+    drift = x.copy()
+    drift[:, 0] += 0.05 * np.arange(9)
+    assert stability.cycle_residual(drift) == pytest.approx(0.05)
+    assert stability.cycle_residual(x[:3]) == stability.NO_RESIDUAL
+
+
 def test_growth_stops_at_the_cap_and_needs_enough_strides():
     """Only strides before the distance passes CAP count; fewer than MIN_STRIDES give NO_ESTIMATE."""
     e = np.eye(17)[0]
@@ -61,15 +74,29 @@ def hop():
     return load_preset("hop_fwd")
 
 
-def test_hop_fwd_is_orbitally_unstable_whatever_the_perturbation_size(hop):
+def test_hop_fwd_is_orbitally_unstable_and_its_twins_fall_when_the_growth_says(hop):
     """The shipped hop_fwd (it falls at 2.8-4.3 s under 0.001 parameter noise, README) grows a perturbation
-    by e^~1 per hop; the estimate is the orbit's, not the probe's: perturbations of 1e-4, 1e-5 and 1e-6
-    (two directions each) agree within 0.1."""
+    by e^~1 per hop. The estimate is the orbit's, not the probe's: perturbations of 1e-4, 1e-5 and 1e-6
+    (two directions each) agree within 0.1. And it predicts the falls: a perturbation 100x smaller
+    must grow ln(100) longer, so the twins fall later by ln(100) / (growth / hop period)."""
     sim = BatchSimulator(2, nthread=1)
-    g = [float(stability.twin_growth(sim, hop.params, hop.qpos_si(), hop.qvel_si(), 6.0, eps=eps, seed=s)[0][0])
-         for eps in (1e-4, 1e-5, 1e-6) for s in (0, 1)]
+    tw = {(eps, s): stability.twin_growth(sim, hop.params, hop.qpos_si(), hop.qvel_si(), 8.0, eps=eps, seed=s)
+          for eps in (1e-4, 1e-5, 1e-6) for s in (0, 1)}
+    g = [float(t.growth[0]) for t in tw.values()]
     assert min(g) > 0.7
     assert max(g) - min(g) < 0.1
+    period = load_preset_summary_period(hop)
+    later = np.mean([tw[1e-6, s].survival[0] - tw[1e-4, s].survival[0] for s in (0, 1)])
+    predicted = math.log(100) / (np.mean(g) / period)
+    assert later == pytest.approx(predicted, rel=0.25)
+
+
+def load_preset_summary_period(preset) -> float:
+    """Mean hop period (s) of the preset's first 6 s, from the gait analysis's stride duration."""
+    from reflexcore.simulator import simulate
+    from reflexcore.gait import analyze
+    r = simulate(preset.params, preset.qpos_si(), preset.qvel_si(), 6.0)
+    return analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell).stride_duration
 
 
 def test_stability_score_counts_the_time_after_a_fall_as_unstable(hop):
@@ -86,14 +113,15 @@ def test_stability_score_counts_the_time_after_a_fall_as_unstable(hop):
     assert ev.t_sim[0] == pytest.approx(4.0) and ev.t_sim[1] < 1.0
     zero = lambda P, ev: np.zeros(len(P))
     s = mod.stability_shaped(short, zero, 10.0, nthread=1)(P, ev)
-    g, t_twin = stability.twin_growth(BatchSimulator(4, nthread=1), P, hop.qpos_si(), hop.qvel_si(), 4.0)
-    assert t_twin[0] == pytest.approx(4.0) and t_twin[1] < 1.0
-    assert s[0] == pytest.approx(10.0 * np.clip(g[0], -1, stability.NO_ESTIMATE))
+    tw = stability.twin_growth(BatchSimulator(4, nthread=1), P, hop.qpos_si(), hop.qvel_si(), 4.0)
+    assert tw.survival[0] == pytest.approx(4.0) and tw.survival[1] < 1.0
+    assert s[0] == pytest.approx(10.0 * np.clip(tw.growth[0], -1, stability.NO_ESTIMATE))
     assert s[0] < s[1]
     # over a 12 s horizon the hopper's twins fall (at ~4 s, README), and the lost time counts as unstable
-    g12, t12 = stability.twin_growth(BatchSimulator(2, nthread=1), P[:1], hop.qpos_si(), hop.qvel_si(), 12.0)
-    assert t12[0] < 12.0
-    s12 = mod.stability_shaped(short, zero, 10.0, nthread=1, horizon=12.0)(P[:1], ev)
-    alive = t12[0] / 12.0
-    assert s12[0] == pytest.approx(10.0 * (alive * np.clip(g12[0], -1, 3) + (1 - alive) * stability.NO_ESTIMATE))
+    t12 = stability.twin_growth(BatchSimulator(2, nthread=1), P[:1], hop.qpos_si(), hop.qvel_si(), 12.0)
+    assert t12.survival[0] < 12.0
+    s12 = mod.stability_shaped(short, zero, 10.0, nthread=1, horizon=12.0, periodicity_weight=5.0)(P[:1], ev)
+    alive = t12.survival[0] / 12.0
+    assert s12[0] == pytest.approx(10.0 * (alive * np.clip(t12.growth[0], -1, 3) + (1 - alive) * stability.NO_ESTIMATE)
+                                   + 5.0 * (alive * min(t12.residual[0], 1.0) + (1 - alive) * stability.NO_RESIDUAL))
     assert s12[0] > s[0]

@@ -82,7 +82,8 @@ def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, ag
     return score
 
 
-def stability_shaped(preset, base_score, weight: float, nthread: int, horizon: float | None = None):
+def stability_shaped(preset, base_score, weight: float, nthread: int, horizon: float | None = None,
+                     periodicity_weight: float = 0.0):
     """A score(P, ev): base_score + weight x the stride-to-stride growth of a tiny perturbation
     (reflexcore.stability: log|Floquet multiplier|, clipped to [-1, NO_ESTIMATE]), so that among
     candidates that survive equally long, the one nearer a stable limit cycle ranks first. A chaotic
@@ -90,7 +91,8 @@ def stability_shaped(preset, base_score, weight: float, nthread: int, horizon: f
     The twins run to `horizon` (s, default the stage's t_max; longer, so that a stage cannot be
     passed by a gait tuned to fall just after its t_max), and the part of it after the first twin
     falls counts as NO_ESTIMATE growth: a candidate that falls at once with twins that agree must
-    not beat a long survivor."""
+    not beat a long survivor. periodicity_weight adds that weight x the first twin's cycle_residual
+    (capped at NO_RESIDUAL; the lost time again counts as NO_RESIDUAL): a slow drift both twins share."""
     sims = {}
     h = float(horizon or preset.objective.t_max)
 
@@ -98,10 +100,12 @@ def stability_shaped(preset, base_score, weight: float, nthread: int, horizon: f
         n = P.shape[0]
         if n not in sims:
             sims[n] = BatchSimulator(2 * n, nthread=nthread)
-        g, t_twin = stability.twin_growth(sims[n], P, preset.qpos_si(), preset.qvel_si(), h)
-        g = np.clip(g, -1.0, stability.NO_ESTIMATE)
-        alive = np.clip(t_twin / h, 0.0, 1.0)
-        return base_score(P, ev) + weight * (alive * g + (1.0 - alive) * stability.NO_ESTIMATE)
+        tw = stability.twin_growth(sims[n], P, preset.qpos_si(), preset.qvel_si(), h)
+        g = np.clip(tw.growth, -1.0, stability.NO_ESTIMATE)
+        r = np.minimum(tw.residual, stability.NO_RESIDUAL)
+        alive = np.clip(tw.survival / h, 0.0, 1.0)
+        return (base_score(P, ev) + weight * (alive * g + (1.0 - alive) * stability.NO_ESTIMATE)
+                + periodicity_weight * (alive * r + (1.0 - alive) * stability.NO_RESIDUAL))
     return score
 
 
@@ -123,7 +127,8 @@ def stage_score(stage_preset, a, k):
                       nthread=a.workers or 1, aggregate=a.robust_aggregate)
     if a.stability_weight > 0:
         base = stability_shaped(stage_preset, base, a.stability_weight, nthread=a.workers or 1,
-                                horizon=max(a.stability_horizon, stage_preset.objective.t_max))
+                                horizon=max(a.stability_horizon, stage_preset.objective.t_max),
+                                periodicity_weight=a.periodicity_weight)
     return base
 
 
@@ -159,6 +164,9 @@ def main(argv=None) -> int:
     ap.add_argument("--stability-weight", type=float, default=0.0,
                     help="add this x the stride-to-stride growth of a tiny perturbation (log|Floquet multiplier|, "
                          "reflexcore.stability) to every lengthening stage's score: ranks stable cycles above lucky trajectories")
+    ap.add_argument("--periodicity-weight", type=float, default=0.0,
+                    help="with --stability-weight: also add this x the stride-to-stride change of the touchdown "
+                         "state (reflexcore.stability.cycle_residual; 0 on a limit cycle)")
     ap.add_argument("--stability-horizon", type=float, default=0.0,
                     help="simulated time of the stability twins (s; at least the stage's t_max)")
     ap.add_argument("--early-v-tgt", type=float, default=None,
