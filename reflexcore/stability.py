@@ -10,6 +10,7 @@ cycle keeps forever. Only strides before the distance first exceeds `cap` count 
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,17 +78,27 @@ class Twins:
     residual: np.ndarray  # cycle_residual of the first twin
 
 
-def twin_growth(sim, params, coords, velocities, t_end: float, *, eps: float = EPS, seed: int = 0) -> Twins:
+def probe_seeds(params) -> np.ndarray:
+    """(N,) a probe seed per row of params, from the bytes of its values: deterministic for a candidate,
+    different between candidates. A search scored with one fixed probe direction learned to hide its
+    growth from that direction (hop_fwd: growth 0.10 along it, 1.10 along another)."""
+    P = np.atleast_2d(np.asarray(params, float))
+    return np.array([int.from_bytes(hashlib.sha256(row.tobytes()).digest()[:4], "little") for row in P])
+
+
+def twin_growth(sim, params, coords, velocities, t_end: float, *, eps: float = EPS, seed=0) -> Twins:
     """Twins of every row of params (N, 71) from one initial state, simulated as 2N runs on `sim`
-    (a BatchSimulator of nsim = 2N) to t_end (s) or a fall."""
+    (a BatchSimulator of nsim = 2N) to t_end (s) or a fall. seed: of the probe direction, one for
+    all rows or one per row (e.g. probe_seeds(params))."""
     P = np.atleast_2d(np.asarray(params, float))
     n = P.shape[0]
     if sim.nsim != 2 * n:
         raise ValueError(f"simulator has {sim.nsim} simulations, need 2 x {n}")
-    e = np.random.RandomState(seed).randn(len(COORDS))
-    e *= eps / np.linalg.norm(e)
+    seeds = np.broadcast_to(np.asarray(seed, dtype=np.int64), (n,))
+    E = np.stack([np.random.RandomState(int(k)).randn(len(COORDS)) for k in seeds])
+    E *= eps / np.linalg.norm(E, axis=1, keepdims=True)
     v = np.asarray(velocities, float)
-    V = np.concatenate([np.broadcast_to(v + e, (n, v.size)), np.broadcast_to(v - e, (n, v.size))])
+    V = np.concatenate([v + E, v - E])
     sim.reset(np.concatenate([P, P]), coords, V, t_end=t_end, effort_window=effort_window(t_end), record_dt=0.01)
     sim.run()
     th = CONTACT_THRESHOLD_BW * sim.lay.body_weight

@@ -113,15 +113,31 @@ def test_stability_score_counts_the_time_after_a_fall_as_unstable(hop):
     assert ev.t_sim[0] == pytest.approx(4.0) and ev.t_sim[1] < 1.0
     zero = lambda P, ev: np.zeros(len(P))
     s = mod.stability_shaped(short, zero, 10.0, nthread=1)(P, ev)
-    tw = stability.twin_growth(BatchSimulator(4, nthread=1), P, hop.qpos_si(), hop.qvel_si(), 4.0)
+    tw = stability.twin_growth(BatchSimulator(4, nthread=1), P, hop.qpos_si(), hop.qvel_si(), 4.0,
+                               seed=stability.probe_seeds(P))
     assert tw.survival[0] == pytest.approx(4.0) and tw.survival[1] < 1.0
     assert s[0] == pytest.approx(10.0 * np.clip(tw.growth[0], -1, stability.NO_ESTIMATE))
     assert s[0] < s[1]
     # over a 12 s horizon the hopper's twins fall (at ~4 s, README), and the lost time counts as unstable
-    t12 = stability.twin_growth(BatchSimulator(2, nthread=1), P[:1], hop.qpos_si(), hop.qvel_si(), 12.0)
+    t12 = stability.twin_growth(BatchSimulator(2, nthread=1), P[:1], hop.qpos_si(), hop.qvel_si(), 12.0,
+                                seed=stability.probe_seeds(P[:1]))
     assert t12.survival[0] < 12.0
     s12 = mod.stability_shaped(short, zero, 10.0, nthread=1, horizon=12.0, periodicity_weight=5.0)(P[:1], ev)
     alive = t12.survival[0] / 12.0
     assert s12[0] == pytest.approx(10.0 * (alive * np.clip(t12.growth[0], -1, 3) + (1 - alive) * stability.NO_ESTIMATE)
                                    + 5.0 * (alive * min(t12.residual[0], 1.0) + (1 - alive) * stability.NO_RESIDUAL))
     assert s12[0] > s[0]
+
+
+def test_each_candidate_has_its_own_probe_and_a_per_row_seed_is_its_single_run(hop):
+    """probe_seeds: the same for equal rows, different for different rows; twin_growth with per-row seeds
+    gives each row what a run with that row's seed alone gives (no cross-talk between rows)."""
+    from reflexcore import pathway
+    other = np.clip(hop.params + 1e-3, pathway.LOWER, pathway.UPPER)
+    P = np.stack([hop.params, other, hop.params])
+    k = stability.probe_seeds(P)
+    assert k[0] == k[2] != k[1]
+    both = stability.twin_growth(BatchSimulator(6, nthread=1), P, hop.qpos_si(), hop.qvel_si(), 2.0, seed=k)
+    one = stability.twin_growth(BatchSimulator(2, nthread=1), other, hop.qpos_si(), hop.qvel_si(), 2.0, seed=int(k[1]))
+    assert both.growth[1] == one.growth[0] and both.survival[1] == one.survival[0]
+    assert both.growth[0] == both.growth[2]

@@ -91,7 +91,8 @@ def stability_shaped(preset, base_score, weight: float, nthread: int, horizon: f
     The twins run to `horizon` (s, default the stage's t_max; longer, so that a stage cannot be
     passed by a gait tuned to fall just after its t_max), and the part of it after the first twin
     falls counts as NO_ESTIMATE growth: a candidate that falls at once with twins that agree must
-    not beat a long survivor. periodicity_weight adds that weight x the first twin's cycle_residual
+    not beat a long survivor. Each candidate is probed along its own direction (probe_seeds), so the
+    search cannot learn one direction that hides the growth. periodicity_weight adds that weight x the first twin's cycle_residual
     (capped at NO_RESIDUAL; the lost time again counts as NO_RESIDUAL): a slow drift both twins share."""
     sims = {}
     h = float(horizon or preset.objective.t_max)
@@ -100,7 +101,7 @@ def stability_shaped(preset, base_score, weight: float, nthread: int, horizon: f
         n = P.shape[0]
         if n not in sims:
             sims[n] = BatchSimulator(2 * n, nthread=nthread)
-        tw = stability.twin_growth(sims[n], P, preset.qpos_si(), preset.qvel_si(), h)
+        tw = stability.twin_growth(sims[n], P, preset.qpos_si(), preset.qvel_si(), h, seed=stability.probe_seeds(P))
         g = np.clip(tw.growth, -1.0, stability.NO_ESTIMATE)
         r = np.minimum(tw.residual, stability.NO_RESIDUAL)
         alive = np.clip(tw.survival / h, 0.0, 1.0)
