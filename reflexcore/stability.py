@@ -1,12 +1,13 @@
 """Orbital stability of a gait: how a tiny initial-state perturbation grows from stride to stride.
 
-Two twins start from one initial state with velocities v +- eps e (e a fixed unit vector). At every
-touchdown of the right foot (vertical GRF rising through 5 % body weight, interpolated between
-record samples) their states are compared. The robust (Theil-Sen) slope of log(distance) over the
-touchdown count estimates log|mu|, mu the dominant Floquet multiplier of the stride-to-stride map:
+Two twins start from one initial state with velocities v +- eps e (e a unit vector, one per
+candidate). At every right-foot heel strike (gait.contact, chatter filtered, interpolated to the
+GRF crossing) their states are compared. The robust (Theil-Sen) slope of log(distance) over the
+heel strikes estimates log|mu|, mu the dominant Floquet multiplier of the stride-to-stride map:
 < 0 for a limit cycle that pulls perturbations back, > 0 for one whose survival is trajectory luck.
-A section (touchdowns), not the distance at equal times, removes the phase shift that a stable
+A section (heel strikes), not the distance at equal times, removes the phase shift that a stable
 cycle keeps forever. Only strides before the distance first exceeds `cap` count (linear regime).
+Meaningful for hops; for our walkers, swing-foot scuffs add heel strikes at other phases (README).
 """
 from __future__ import annotations
 
@@ -63,8 +64,8 @@ def growth_per_stride(states_a: np.ndarray, states_b: np.ndarray, cap: float = C
 def cycle_residual(states: np.ndarray) -> float:
     """RMS of the stride-to-stride change ||x_{k+1} - x_k|| of the section state over touchdowns
     k >= 1 (section units: rad, m, 0.1 s x rad/s): 0 on a period-1 limit cycle. It sees what the
-    twins cannot, a slow drift shared by both (a hop whose joints repeat exactly while the trunk
-    pitches a few degrees further every hop until it falls). NO_RESIDUAL with fewer than 3 changes."""
+    twins cannot, a drift both share (a hop that holds its trunk pitch for a few hops, then tips
+    forward). NO_RESIDUAL with fewer than 3 changes."""
     dx = np.linalg.norm(np.diff(np.asarray(states, float)[1:], axis=0), axis=1)
     return float(np.sqrt(np.mean(dx ** 2))) if dx.size >= 3 else NO_RESIDUAL
 

@@ -141,3 +141,16 @@ def test_each_candidate_has_its_own_probe_and_a_per_row_seed_is_its_single_run(h
     one = stability.twin_growth(BatchSimulator(2, nthread=1), other, hop.qpos_si(), hop.qvel_si(), 2.0, seed=int(k[1]))
     assert both.growth[1] == one.growth[0] and both.survival[1] == one.survival[0]
     assert both.growth[0] == both.growth[2]
+
+
+def test_staged_search_rejects_stability_options_it_would_ignore(capsys):
+    """A negative weight, or a periodicity weight without the stability score, is a usage error naming
+    the option (exit 2), not a silently unshaped search."""
+    spec = importlib.util.spec_from_file_location("staged_search", ROOT / "tools" / "staged_search.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    for argv, says in ((["--stability-weight", "-1"], "--stability-weight = -1.0 must be >= 0"),
+                       (["--periodicity-weight", "5"], "need --stability-weight > 0")):
+        with pytest.raises(SystemExit) as e:
+            mod.main(["hop_fwd", "out.toml", *argv])
+        assert e.value.code == 2 and says in capsys.readouterr().err

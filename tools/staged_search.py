@@ -91,9 +91,10 @@ def stability_shaped(preset, base_score, weight: float, nthread: int, horizon: f
     The twins run to `horizon` (s, default the stage's t_max; longer, so that a stage cannot be
     passed by a gait tuned to fall just after its t_max), and the part of it after the first twin
     falls counts as NO_ESTIMATE growth: a candidate that falls at once with twins that agree must
-    not beat a long survivor. Each candidate is probed along its own direction (probe_seeds), so the
-    search cannot learn one direction that hides the growth. periodicity_weight adds that weight x the first twin's cycle_residual
-    (capped at NO_RESIDUAL; the lost time again counts as NO_RESIDUAL): a slow drift both twins share."""
+    not beat a long survivor. Each candidate is probed along its own direction (probe_seeds), so
+    the search cannot learn one direction that hides the growth. periodicity_weight adds that
+    weight x the first twin's cycle_residual (capped at NO_RESIDUAL; the lost time again counts as
+    NO_RESIDUAL): a drift both twins share."""
     sims = {}
     h = float(horizon or preset.objective.t_max)
 
@@ -117,7 +118,8 @@ def best_attempt(work: Path, k: int, attempt: int) -> dict | None:
 
 
 def stage_score(stage_preset, a, k):
-    """The score of a lengthening stage: speed-weighted, averaged over perturbed variants if asked."""
+    """The score of a lengthening stage: speed-weighted, averaged over perturbed variants and plus the
+    stability terms if asked."""
     base = speed_shaped(stage_preset.objective, a.speed_weight)
     if a.robust_variants <= 0 and a.stability_weight <= 0:
         return base
@@ -174,6 +176,11 @@ def main(argv=None) -> int:
                     help="for sv = +-1 presets: run the lengthening stages with the target-speed objective "
                          "(sv = 0, this v_tgt), which rewards survival; the final stage uses the preset's objective")
     a = ap.parse_args(argv)
+    for name in ("stability_weight", "periodicity_weight", "stability_horizon"):
+        if getattr(a, name) < 0:
+            ap.error(f"--{name.replace('_', '-')} = {getattr(a, name)} must be >= 0")
+    if a.stability_weight == 0 and (a.periodicity_weight > 0 or a.stability_horizon > 0):
+        ap.error("--periodicity-weight and --stability-horizon need --stability-weight > 0")
     start = load_preset(a.preset)
     out = Path(a.out)
     work = Path(a.workdir or out.parent / f"search-{start.name}-s{a.seed}")
