@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernel
 from .gait import CONTACT_THRESHOLD_BW, contact, heel_strikes
 from .names import COORDS
 from .objective import effort_window
@@ -105,9 +104,8 @@ def twin_growth(sim, params, coords, velocities, t_end: float, *, eps: float = E
     th = CONTACT_THRESHOLD_BW * sim.lay.body_weight
 
     def states(i):
-        rec = sim.rec[i, : int(sim.rec_i[i])]
-        return touchdown_states(np.arange(len(rec)) * sim.rec_every * sim.dt, rec[:, kernel.REC_Q:kernel.REC_Q + 9],
-                                rec[:, kernel.REC_QD:kernel.REC_QD + 9], rec[:, kernel.REC_GRF + 1], th)
+        r = sim.rollout(i)
+        return touchdown_states(r.time, r.coords, r.velocities, r.grf[:, 0, 1], th)
     a = [states(i) for i in range(n)]
     growth = np.array([growth_per_stride(a[i], states(n + i)) for i in range(n)])
     return Twins(growth, np.minimum(sim.t_sim[:n], sim.t_sim[n:]), np.array([cycle_residual(x) for x in a]))
