@@ -3,7 +3,6 @@ threads and from the Dask backend, clear errors, CLI, provenance, background job
 (0.5-1 s) and few generations keep this under ~2 minutes on 2 cores."""
 import argparse
 import csv
-import functools
 import json
 import os
 import signal
@@ -534,16 +533,7 @@ def test_score_hook_ranks_by_the_given_cost(walk):
     assert r.best_cost == -float(again.t_sim[0]) and r.best_cost < -0.5
 
 
-@functools.cache
-def _staged_search():
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("staged_search", ROOT / "tools" / "staged_search.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_speed_shaped_score_prefers_survival_at_speed(walk):
+def test_speed_shaped_score_prefers_survival_at_speed(walk, staged_search):
     """With K = 4 a walker at 1.2 m/s that falls at a quarter of t_max beats a 0.36 m/s survivor, which the
     paper's J (K = 1) ranks first; K = 1 and the speed objectives give no shaping."""
     from reflexcore.objective import cost_terms
@@ -552,10 +542,10 @@ def test_speed_shaped_score_prefers_survival_at_speed(walk):
     j, jv, ja = cost_terms(d, t, np.zeros(2), obj)
     ev = evaluate.Evaluation(j, jv, ja, d, t, np.zeros(2), np.zeros(2, int))
     assert j[0] < j[1]  # the paper's J: the slow survivor wins
-    shaped = _staged_search().speed_shaped(obj, 4.0)(None, ev)
+    shaped = staged_search.speed_shaped(obj, 4.0)(None, ev)
     assert shaped[1] < shaped[0]
     np.testing.assert_allclose(shaped, 100 * (4 * np.abs(1 - d / np.maximum(t, 2) / 1.2) + 1 - t / 10))
-    assert _staged_search().speed_shaped(obj, 1.0) is None
+    assert staged_search.speed_shaped(obj, 1.0) is None
 
 
 def test_first_candidate_is_the_starting_mean(walk, monkeypatch):
@@ -570,13 +560,13 @@ def test_first_candidate_is_the_starting_mean(walk, monkeypatch):
     assert r.best_cost <= j0
 
 
-def test_robust_score_is_the_mean_over_fixed_perturbations(walk):
+def test_robust_score_is_the_mean_over_fixed_perturbations(walk, staged_search):
     """staged_search.robust: the candidate's score averaged with n perturbed copies (same noise every call)."""
     import dataclasses
     from reflexcore.pathway import LOWER, UPPER
     short = dataclasses.replace(walk, objective=dataclasses.replace(walk.objective, t_max=0.6))
     base = lambda P, ev: np.asarray(ev.distance, float)
-    score = _staged_search().robust(short, base, 2, 0.05, seed=7, nthread=1)
+    score = staged_search.robust(short, base, 2, 0.05, seed=7, nthread=1)
     P = walk.params[None]
     ev = evaluate.evaluate_batch(P, short, nthread=1)
     E = np.random.RandomState(7).randn(2, 71)
@@ -587,14 +577,14 @@ def test_robust_score_is_the_mean_over_fixed_perturbations(walk):
     np.testing.assert_array_equal(score(P, ev), got)
 
 
-def test_staged_search_passes_a_stage_at_its_first_new_best_and_records_its_speed_weight(tmp_path):
+def test_staged_search_passes_a_stage_at_its_first_new_best_and_records_its_speed_weight(tmp_path, staged_search):
     """End to end on hop_fwd: its lengthening stage (--early-v-tgt, so sv = 0) is passed by generation 1's
     best (the criterion is tested on every new best, not every 5th generation), its record says the
     speed weight it used (2, not 1), and the written preset keeps the paper's Hop Fwd objective."""
     import json
     from reflexcore.preset import load_preset
     out = tmp_path / "hop.toml"
-    rc = _staged_search().main(["hop_fwd", str(out), "--stages", "0.4", "--popsize", "4", "--workers", "1",
+    rc = staged_search.main(["hop_fwd", str(out), "--stages", "0.4", "--popsize", "4", "--workers", "1",
                                 "--sigma", "0.001", "--early-v-tgt", "1.2", "--speed-weight", "2",
                                 "--speed-fraction", "0.1", "--final-generations", "1", "--hours", "0.1",
                                 "--workdir", str(tmp_path / "work")])

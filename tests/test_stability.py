@@ -1,8 +1,6 @@
 """Orbital stability (reflexcore.stability): the section, the robust growth slope, and the hop's measured
 instability as a property of its orbit (the same growth for perturbations 100x apart)."""
-import importlib.util
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,8 +8,6 @@ import pytest
 from reflexcore import stability
 from reflexcore.preset import load_preset
 from reflexcore.simulator import BatchSimulator
-
-ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_touchdown_states_interpolate_the_crossing():
@@ -99,20 +95,17 @@ def load_preset_summary_period(preset) -> float:
     return analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell).stride_duration
 
 
-def test_stability_score_counts_the_time_after_a_fall_as_unstable(hop):
+def test_stability_score_counts_the_time_after_a_fall_as_unstable(hop, staged_search):
     """staged_search.stability_shaped: a candidate that falls at once (the initial mean, 0.8 s) ranks below
     the hopper that survives the whole t_max, and the survivor's extra term is exactly weight x growth."""
     import dataclasses
     from reflexcore import evaluate
-    spec = importlib.util.spec_from_file_location("staged_search", ROOT / "tools" / "staged_search.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
     short = dataclasses.replace(hop, objective=dataclasses.replace(hop.objective, t_max=4.0))
     P = np.stack([hop.params, load_preset("initial_mean").params])
     ev = evaluate.evaluate_batch(P, short, nthread=1)
     assert ev.t_sim[0] == pytest.approx(4.0) and ev.t_sim[1] < 1.0
     zero = lambda P, ev: np.zeros(len(P))
-    s = mod.stability_shaped(short, zero, 10.0, nthread=1)(P, ev)
+    s = staged_search.stability_shaped(short, zero, 10.0, nthread=1)(P, ev)
     tw = stability.twin_growth(BatchSimulator(4, nthread=1), P, hop.qpos_si(), hop.qvel_si(), 4.0,
                                seed=stability.probe_seeds(P))
     assert tw.survival[0] == pytest.approx(4.0) and tw.survival[1] < 1.0
@@ -122,7 +115,7 @@ def test_stability_score_counts_the_time_after_a_fall_as_unstable(hop):
     t12 = stability.twin_growth(BatchSimulator(2, nthread=1), P[:1], hop.qpos_si(), hop.qvel_si(), 12.0,
                                 seed=stability.probe_seeds(P[:1]))
     assert t12.survival[0] < 12.0
-    s12 = mod.stability_shaped(short, zero, 10.0, nthread=1, horizon=12.0, periodicity_weight=5.0)(P[:1], ev)
+    s12 = staged_search.stability_shaped(short, zero, 10.0, nthread=1, horizon=12.0, periodicity_weight=5.0)(P[:1], ev)
     alive = t12.survival[0] / 12.0
     assert s12[0] == pytest.approx(10.0 * (alive * np.clip(t12.growth[0], -1, 3) + (1 - alive) * stability.NO_ESTIMATE)
                                    + 5.0 * (alive * min(t12.residual[0], 1.0) + (1 - alive) * stability.NO_RESIDUAL))
@@ -143,14 +136,11 @@ def test_each_candidate_has_its_own_probe_and_a_per_row_seed_is_its_single_run(h
     assert both.growth[0] == both.growth[2]
 
 
-def test_staged_search_rejects_stability_options_it_would_ignore(capsys):
+def test_staged_search_rejects_stability_options_it_would_ignore(capsys, staged_search):
     """A negative weight, or a periodicity weight without the stability score, is a usage error naming
     the option (exit 2), not a silently unshaped search."""
-    spec = importlib.util.spec_from_file_location("staged_search", ROOT / "tools" / "staged_search.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
     for argv, says in ((["--stability-weight", "-1"], "--stability-weight = -1.0 must be >= 0"),
                        (["--periodicity-weight", "5"], "need --stability-weight > 0")):
         with pytest.raises(SystemExit) as e:
-            mod.main(["hop_fwd", "out.toml", *argv])
+            staged_search.main(["hop_fwd", "out.toml", *argv])
         assert e.value.code == 2 and says in capsys.readouterr().err
