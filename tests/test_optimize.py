@@ -577,6 +577,37 @@ def test_robust_score_is_the_mean_over_fixed_perturbations(walk, staged_search):
     np.testing.assert_array_equal(score(P, ev), got)
 
 
+def test_robust_state_noise_starts_each_variant_from_perturbed_velocities(walk, staged_search):
+    """staged_search.robust(state_noise=S): variant j runs the same parameters from the initial velocities
+    + S D_j (m/s, rad/s), D_j drawn once after the parameter noise, and the score is their mean."""
+    import dataclasses
+    import math
+    from reflexcore.names import TRANSLATIONAL
+    short = dataclasses.replace(walk, objective=dataclasses.replace(walk.objective, t_max=0.6))
+    base = lambda P, ev: np.asarray(ev.distance, float)
+    P = walk.params[None]
+    ev = evaluate.evaluate_batch(P, short, nthread=1)
+    rng = np.random.RandomState(3)
+    rng.randn(2, 71)
+    D = rng.randn(2, 9) * 0.2
+    dist = []
+    for d in D:
+        vel = {c: v + (x if c in TRANSLATIONAL else math.degrees(x)) for (c, v), x in zip(short.init_velocities.items(), d)}
+        dist.append(evaluate.evaluate_batch(P, dataclasses.replace(short, init_velocities=vel), nthread=1).distance)
+    assert all(abs(x[0] - ev.distance[0]) > 1e-3 for x in dist)  # the start matters
+    got = staged_search.robust(short, base, 2, 0.0, seed=3, nthread=1, state_noise=0.2)(P, ev)
+    np.testing.assert_allclose(got, (ev.distance + sum(dist)) / 3)
+
+
+def test_staged_search_rejects_robust_options_it_would_ignore(capsys, staged_search):
+    """--robust-state-noise without variants, or a negative noise, is a usage error naming the option."""
+    for argv, says in ((["--robust-state-noise", "0.1"], "--robust-state-noise needs --robust-variants > 0"),
+                       (["--robust-variants", "2", "--robust-noise", "-0.1"], "--robust-noise = -0.1 must be >= 0")):
+        with pytest.raises(SystemExit) as e:
+            staged_search.main(["hop_fwd", "out.toml", *argv])
+        assert e.value.code == 2 and says in capsys.readouterr().err
+
+
 def test_staged_search_passes_a_stage_at_its_first_new_best_and_records_its_speed_weight(tmp_path, staged_search):
     """End to end on hop_fwd: its lengthening stage (--early-v-tgt, so sv = 0) is passed by generation 1's
     best (the criterion is tested on every new best, not every 5th generation), its record says the

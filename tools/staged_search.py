@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import shlex
 import sys
 import threading
@@ -34,6 +35,7 @@ import numpy as np
 
 from reflexcore import pathway, stability
 from reflexcore.evaluate import evaluate_batch
+from reflexcore.names import COORDS, TRANSLATIONAL
 from reflexcore.objective import PENALTY
 from reflexcore.optimize import OptimizeSettings, load_checkpoint, optimize
 from reflexcore.preset import load_preset, save_preset
@@ -67,17 +69,25 @@ def speed_shaped(obj, weight: float):
     return score
 
 
-def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, aggregate: str = "mean"):
+def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, aggregate: str = "mean",
+           state_noise: float = 0.0):
     """A score(P, ev) combining (mean, or max = worst) base_score over the candidate and n fixed perturbations of it,
     P + noise * E_j clipped to the bounds (E_j standard normal, drawn once from `seed`), so a
-    knife-edge gait that falls after a 0.001 change of one gain ranks below a robust one."""
-    E = np.random.RandomState(seed).randn(n, pathway.N_PARAMS)
+    knife-edge gait that falls after a 0.001 change of one gain ranks below a robust one. With
+    state_noise > 0 each variant also starts from initial velocities + state_noise * D_j (m/s and
+    rad/s, D_j standard normal): a gait must then have a basin of attraction, not one trajectory."""
+    rng = np.random.RandomState(seed)
+    E = rng.randn(n, pathway.N_PARAMS)
+    D = rng.randn(n, len(COORDS)) * state_noise
+    variants = [preset if state_noise == 0 else dataclasses.replace(preset, init_velocities={
+        c: v + (d if c in TRANSLATIONAL else math.degrees(d)) for (c, v), d in zip(preset.init_velocities.items(), dj)})
+        for dj in D]
 
     def score(P, ev):
         scores = [base_score(P, ev)]
-        for e in E:
+        for e, vp in zip(E, variants):
             Pj = np.clip(P + noise * e, pathway.LOWER, pathway.UPPER)
-            scores.append(base_score(Pj, evaluate_batch(Pj, preset, nthread=nthread)))
+            scores.append(base_score(Pj, evaluate_batch(Pj, vp, nthread=nthread)))
         return np.max(scores, axis=0) if aggregate == "max" else np.mean(scores, axis=0)
     return score
 
@@ -127,7 +137,7 @@ def stage_score(stage_preset, a, k):
         base = lambda P, ev: np.asarray(ev.cost, float)
     if a.robust_variants > 0:
         base = robust(stage_preset, base, a.robust_variants, a.robust_noise, seed=1000 + a.seed + k,
-                      nthread=a.workers or 1, aggregate=a.robust_aggregate)
+                      nthread=a.workers or 1, aggregate=a.robust_aggregate, state_noise=a.robust_state_noise)
     if a.stability_weight > 0:
         base = stability_shaped(stage_preset, base, a.stability_weight, nthread=a.workers or 1,
                                 horizon=max(a.stability_horizon, stage_preset.objective.t_max),
@@ -164,6 +174,8 @@ def main(argv=None) -> int:
     ap.add_argument("--robust-aggregate", choices=("mean", "max"), default="mean",
                     help="combine the candidate's and its variants' scores by their mean or their worst")
     ap.add_argument("--robust-noise", type=float, default=0.002, help="parameter noise of the variants")
+    ap.add_argument("--robust-state-noise", type=float, default=0.0,
+                    help="also perturb each variant's initial velocities by this (m/s, rad/s; standard normal)")
     ap.add_argument("--stability-weight", type=float, default=0.0,
                     help="add this x the stride-to-stride growth of a tiny perturbation (log|Floquet multiplier|, "
                          "reflexcore.stability) to every lengthening stage's score: ranks stable cycles above lucky trajectories")
@@ -176,11 +188,13 @@ def main(argv=None) -> int:
                     help="for sv = +-1 presets: run the lengthening stages with the target-speed objective "
                          "(sv = 0, this v_tgt), which rewards survival; the final stage uses the preset's objective")
     a = ap.parse_args(argv)
-    for name in ("stability_weight", "periodicity_weight", "stability_horizon"):
+    for name in ("stability_weight", "periodicity_weight", "stability_horizon", "robust_noise", "robust_state_noise"):
         if getattr(a, name) < 0:
             ap.error(f"--{name.replace('_', '-')} = {getattr(a, name)} must be >= 0")
     if a.stability_weight == 0 and (a.periodicity_weight > 0 or a.stability_horizon > 0):
         ap.error("--periodicity-weight and --stability-horizon need --stability-weight > 0")
+    if a.robust_variants == 0 and a.robust_state_noise > 0:
+        ap.error("--robust-state-noise needs --robust-variants > 0")
     start = load_preset(a.preset)
     out = Path(a.out)
     work = Path(a.workdir or out.parent / f"search-{start.name}-s{a.seed}")
