@@ -11,13 +11,16 @@ Meaningful for hops; for our walkers, swing-foot scuffs add heel strikes at othe
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .gait import CONTACT_THRESHOLD_BW, contact, heel_strikes
-from .names import COORDS
+from .names import COORDS, TRANSLATIONAL
+from .evaluate import evaluate_batch
 from .objective import effort_window
 
 # Section state: coordinates except pelvis_tx (translation is neutral), and velocities x 0.1 s.
@@ -109,3 +112,20 @@ def twin_growth(sim, params, coords, velocities, t_end: float, *, eps: float = E
     a = [states(i) for i in range(n)]
     growth = np.array([growth_per_stride(a[i], states(n + i)) for i in range(n)])
     return Twins(growth, np.minimum(sim.t_sim[:n], sim.t_sim[n:]), np.array([cycle_residual(x) for x in a]))
+
+
+def perturbed_start(preset, dv):
+    """The preset with its initial velocities + dv ((9,) in COORDS order; m/s and rad/s)."""
+    vel = {c: preset.init_velocities[c] + (d if c in TRANSLATIONAL else math.degrees(d)) for c, d in zip(COORDS, dv)}
+    return dataclasses.replace(preset, init_velocities=vel)
+
+
+def start_basin(preset, params, noise: float, *, n: int = 8, t_end: float = 10.0, seed: int = 99,
+                nthread: int = 1) -> np.ndarray:
+    """(n,) s: when params fall (t_end if not) from n starts whose initial velocities are perturbed by
+    noise x standard normal (m/s, rad/s): whether a gait settles from near its designed start
+    or only from that exact state."""
+    short = dataclasses.replace(preset, objective=dataclasses.replace(preset.objective, t_max=float(t_end)))
+    P = np.asarray(params, float)[None, :]
+    return np.array([evaluate_batch(P, perturbed_start(short, d), nthread=nthread).t_sim[0]
+                     for d in np.random.RandomState(seed).randn(n, len(COORDS)) * noise])

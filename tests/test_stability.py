@@ -144,3 +144,26 @@ def test_staged_search_rejects_stability_options_it_would_ignore(capsys, staged_
         with pytest.raises(SystemExit) as e:
             staged_search.main(["hop_fwd", "out.toml", *argv])
         assert e.value.code == 2 and says in capsys.readouterr().err
+
+
+def test_perturbed_start_adds_si_velocities_and_start_basin_is_deterministic():
+    """perturbed_start adds m/s to pelvis_tx/ty and rad/s (stored as deg/s) to the angles; with zero
+    noise start_basin repeats the nominal fall time, and the same seed gives the same starts."""
+    hop = load_preset("hop_fwd")
+    dv = np.linspace(-0.2, 0.2, 9)
+    np.testing.assert_allclose(stability.perturbed_start(hop, dv).qvel_si(), hop.qvel_si() + dv, atol=1e-12)
+    nominal = stability.start_basin(hop, hop.params, 0.0, n=2, t_end=3.0)
+    assert np.all(nominal == 3.0)
+    a = stability.start_basin(hop, hop.params, 0.05, n=3, t_end=3.0, seed=5)
+    np.testing.assert_array_equal(a, stability.start_basin(hop, hop.params, 0.05, n=3, t_end=3.0, seed=5))
+
+
+def test_the_shipped_walker_settles_from_perturbed_starts_and_the_hop_does_not():
+    """README: from initial velocities perturbed by 0.01 (m/s, rad/s), walk_fwd walks on for 5 s from most
+    starts, hop_fwd (6.23 s from its exact start) falls from every one within 3.5 s: its survival
+    is tied to one trajectory."""
+    walk, hop = load_preset("walk_fwd"), load_preset("hop_fwd")
+    w = stability.start_basin(walk, walk.params, 0.01, n=6, t_end=5.0)
+    h = stability.start_basin(hop, hop.params, 0.01, n=6, t_end=5.0)
+    assert np.sum(w >= 5.0) >= 4, w
+    assert np.all(h < 3.5), h

@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import shlex
 import sys
 import threading
@@ -35,7 +34,7 @@ import numpy as np
 
 from reflexcore import pathway, stability
 from reflexcore.evaluate import evaluate_batch
-from reflexcore.names import COORDS, TRANSLATIONAL
+from reflexcore.names import COORDS
 from reflexcore.objective import PENALTY
 from reflexcore.optimize import OptimizeSettings, load_checkpoint, optimize
 from reflexcore.preset import load_preset, save_preset
@@ -79,9 +78,7 @@ def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, ag
     rng = np.random.RandomState(seed)
     E = rng.randn(n, pathway.N_PARAMS)
     D = rng.randn(n, len(COORDS)) * state_noise
-    variants = [preset if state_noise == 0 else dataclasses.replace(preset, init_velocities={
-        c: v + (d if c in TRANSLATIONAL else math.degrees(d)) for (c, v), d in zip(preset.init_velocities.items(), dj)})
-        for dj in D]
+    variants = [stability.perturbed_start(preset, dj) for dj in D]
 
     def score(P, ev):
         scores = [base_score(P, ev)]
