@@ -122,6 +122,23 @@ def test_stability_score_counts_the_time_after_a_fall_as_unstable(hop, staged_se
     assert s12[0] > s[0]
 
 
+def test_several_probes_score_the_worst_direction(hop, staged_search):
+    """stability_shaped(probes=2): the growth term is the larger of the two directions' growths (seeds
+    probe_seeds and probe_seeds + 1), so one direction that misses the dominant multiplier cannot hide it."""
+    import dataclasses
+    from reflexcore import evaluate
+    short = dataclasses.replace(hop, objective=dataclasses.replace(hop.objective, t_max=3.0))
+    P = hop.params[None]
+    ev = evaluate.evaluate_batch(P, short, nthread=1)
+    zero = lambda P, ev: np.zeros(len(P))
+    k = stability.probe_seeds(P)
+    g = [stability.twin_growth(BatchSimulator(2, nthread=1), P, hop.qpos_si(), hop.qvel_si(), 3.0, seed=k + j).growth[0]
+         for j in (0, 1)]
+    assert g[0] != g[1]
+    s2 = staged_search.stability_shaped(short, zero, 10.0, nthread=1, probes=2)(P, ev)
+    assert s2[0] == pytest.approx(10.0 * np.clip(max(g), -1, stability.NO_ESTIMATE))
+
+
 def test_each_candidate_has_its_own_probe_and_a_per_row_seed_is_its_single_run(hop):
     """probe_seeds: the same for equal rows, different for different rows; twin_growth with per-row seeds
     gives each row what a run with that row's seed alone gives (no cross-talk between rows)."""
@@ -140,7 +157,9 @@ def test_staged_search_rejects_stability_options_it_would_ignore(capsys, staged_
     """A negative weight, or a periodicity weight without the stability score, is a usage error naming
     the option (exit 2), not a silently unshaped search."""
     for argv, says in ((["--stability-weight", "-1"], "--stability-weight = -1.0 must be >= 0"),
-                       (["--periodicity-weight", "5"], "need --stability-weight > 0")):
+                       (["--periodicity-weight", "5"], "need --stability-weight > 0"),
+                       (["--stability-probes", "3"], "need --stability-weight > 0"),
+                       (["--stability-weight", "1", "--stability-probes", "0"], "--stability-probes = 0 must be >= 1")):
         with pytest.raises(SystemExit) as e:
             staged_search.main(["hop_fwd", "out.toml", *argv])
         assert e.value.code == 2 and says in capsys.readouterr().err

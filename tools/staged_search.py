@@ -90,7 +90,7 @@ def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, ag
 
 
 def stability_shaped(preset, base_score, weight: float, nthread: int, horizon: float | None = None,
-                     periodicity_weight: float = 0.0):
+                     periodicity_weight: float = 0.0, probes: int = 1):
     """A score(P, ev): base_score + weight x the stride-to-stride growth of a tiny perturbation
     (reflexcore.stability: log|Floquet multiplier|, clipped to [-1, NO_ESTIMATE]), so that among
     candidates that survive equally long, the one nearer a stable limit cycle ranks first. A chaotic
@@ -101,7 +101,9 @@ def stability_shaped(preset, base_score, weight: float, nthread: int, horizon: f
     not beat a long survivor. Each candidate is probed along its own direction (probe_seeds), so
     the search cannot learn one direction that hides the growth. periodicity_weight adds that
     weight x the first twin's cycle_residual (capped at NO_RESIDUAL; the lost time again counts as
-    NO_RESIDUAL): a drift both twins share."""
+    NO_RESIDUAL): a drift both twins share. With probes > 1 each candidate is probed along that many
+    directions and the worst (largest growth, earliest fall, largest residual) counts: one direction
+    can miss the dominant multiplier (hop_fwd 0.47 and 0.59 along two, 1.05 along a third)."""
     sims = {}
     h = float(horizon or preset.objective.t_max)
 
@@ -109,10 +111,12 @@ def stability_shaped(preset, base_score, weight: float, nthread: int, horizon: f
         n = P.shape[0]
         if n not in sims:
             sims[n] = BatchSimulator(2 * n, nthread=nthread)
-        tw = stability.twin_growth(sims[n], P, preset.qpos_si(), preset.qvel_si(), h, seed=stability.probe_seeds(P))
-        g = np.clip(tw.growth, -1.0, stability.NO_ESTIMATE)
-        r = np.minimum(tw.residual, stability.NO_RESIDUAL)
-        alive = np.clip(tw.survival / h, 0.0, 1.0)
+        seeds = stability.probe_seeds(P)
+        tws = [stability.twin_growth(sims[n], P, preset.qpos_si(), preset.qvel_si(), h, seed=(seeds + j) % 2**32)
+               for j in range(probes)]
+        g = np.clip(np.max([tw.growth for tw in tws], axis=0), -1.0, stability.NO_ESTIMATE)
+        r = np.minimum(np.max([tw.residual for tw in tws], axis=0), stability.NO_RESIDUAL)
+        alive = np.clip(np.min([tw.survival for tw in tws], axis=0) / h, 0.0, 1.0)
         return (base_score(P, ev) + weight * (alive * g + (1.0 - alive) * stability.NO_ESTIMATE)
                 + periodicity_weight * (alive * r + (1.0 - alive) * stability.NO_RESIDUAL))
     return score
@@ -138,7 +142,7 @@ def stage_score(stage_preset, a, k):
     if a.stability_weight > 0:
         base = stability_shaped(stage_preset, base, a.stability_weight, nthread=a.workers or 1,
                                 horizon=max(a.stability_horizon, stage_preset.objective.t_max),
-                                periodicity_weight=a.periodicity_weight)
+                                periodicity_weight=a.periodicity_weight, probes=a.stability_probes)
     return base
 
 
@@ -184,12 +188,16 @@ def main(argv=None) -> int:
     ap.add_argument("--early-v-tgt", type=float, default=None,
                     help="for sv = +-1 presets: run the lengthening stages with the target-speed objective "
                          "(sv = 0, this v_tgt), which rewards survival; the final stage uses the preset's objective")
+    ap.add_argument("--stability-probes", type=int, default=1,
+                    help="with --stability-weight: probe directions per candidate; the worst counts")
     a = ap.parse_args(argv)
     for name in ("stability_weight", "periodicity_weight", "stability_horizon", "robust_noise", "robust_state_noise"):
         if getattr(a, name) < 0:
             ap.error(f"--{name.replace('_', '-')} = {getattr(a, name)} must be >= 0")
-    if a.stability_weight == 0 and (a.periodicity_weight > 0 or a.stability_horizon > 0):
-        ap.error("--periodicity-weight and --stability-horizon need --stability-weight > 0")
+    if a.stability_weight == 0 and (a.periodicity_weight > 0 or a.stability_horizon > 0 or a.stability_probes != 1):
+        ap.error("--periodicity-weight, --stability-horizon and --stability-probes need --stability-weight > 0")
+    if a.stability_probes < 1:
+        ap.error(f"--stability-probes = {a.stability_probes} must be >= 1")
     if a.robust_variants == 0 and a.robust_state_noise > 0:
         ap.error("--robust-state-noise needs --robust-variants > 0")
     start = load_preset(a.preset)
