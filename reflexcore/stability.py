@@ -8,6 +8,8 @@ heel strikes estimates log|mu|, mu the dominant Floquet multiplier of the stride
 A section (heel strikes), not the distance at equal times, removes the phase shift that a stable
 cycle keeps forever. Only strides before the distance first exceeds `cap` count (linear regime).
 Meaningful for hops; for our walkers, swing-foot scuffs add heel strikes at other phases (README).
+start_basin asks a coarser question: does the gait survive from starts perturbed by a small but finite
+amount (0.005-0.05 m/s, rad/s), or only from its one designed state?
 """
 from __future__ import annotations
 
@@ -18,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .evaluate import evaluate_batch
 from .gait import CONTACT_THRESHOLD_BW, contact, heel_strikes
 from .names import COORDS, TRANSLATIONAL
-from .evaluate import evaluate_batch
 from .objective import effort_window
 
 # Section state: coordinates except pelvis_tx (translation is neutral), and velocities x 0.1 s.
