@@ -186,3 +186,17 @@ def test_the_shipped_walker_settles_from_perturbed_starts_and_the_hop_does_not()
     h = stability.start_basin(hop, hop.params, 0.01, n=6, t_end=5.0)
     assert np.sum(w >= 5.0) >= 4, w
     assert np.all(h < 3.5), h
+
+
+def test_walk_fwd_robust_keeps_walking_from_twin_starts_and_walk_fwd_does_not():
+    """README: twins 2e-4 rad/s apart along 6 probe directions (seeds 0-5). All of walk_fwd_robust's walk the
+    full 30 s; walk_fwd's first twin falls before 30 s in most directions (5 of 6 measured, at 6.7-27.5 s),
+    so walk_fwd's 30 s is a tuned trajectory and walk_fwd_robust the one that settles."""
+    out = {}
+    for name in ("walk_fwd_robust", "walk_fwd"):
+        p = load_preset(name)
+        P = np.repeat(p.params[None], 6, axis=0)
+        out[name] = stability.twin_growth(BatchSimulator(12, nthread=2), P, p.qpos_si(), p.qvel_si(), 30.0,
+                                          seed=np.arange(6)).survival
+    assert np.all(out["walk_fwd_robust"] >= 30.0 - 1e-6), out
+    assert np.sum(out["walk_fwd"] < 30.0) >= 4, out
