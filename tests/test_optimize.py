@@ -581,8 +581,7 @@ def test_robust_state_noise_starts_each_variant_from_perturbed_velocities(walk, 
     """staged_search.robust(state_noise=S): variant j runs the same parameters from the initial velocities
     + S D_j (m/s, rad/s), D_j drawn once after the parameter noise, and the score is their mean."""
     import dataclasses
-    import math
-    from reflexcore.names import TRANSLATIONAL
+    from reflexcore.stability import perturbed_start  # its unit conversion: tests/test_stability.py
     short = dataclasses.replace(walk, objective=dataclasses.replace(walk.objective, t_max=0.6))
     base = lambda P, ev: np.asarray(ev.distance, float)
     P = walk.params[None]
@@ -590,10 +589,7 @@ def test_robust_state_noise_starts_each_variant_from_perturbed_velocities(walk, 
     rng = np.random.RandomState(3)
     rng.randn(2, 71)
     D = rng.randn(2, 9) * 0.2
-    dist = []
-    for d in D:
-        vel = {c: v + (x if c in TRANSLATIONAL else math.degrees(x)) for (c, v), x in zip(short.init_velocities.items(), d)}
-        dist.append(evaluate.evaluate_batch(P, dataclasses.replace(short, init_velocities=vel), nthread=1).distance)
+    dist = [evaluate.evaluate_batch(P, perturbed_start(short, d), nthread=1).distance for d in D]
     assert all(abs(x[0] - ev.distance[0]) > 1e-3 for x in dist)  # the start matters
     got = staged_search.robust(short, base, 2, 0.0, seed=3, nthread=1, state_noise=0.2)(P, ev)
     np.testing.assert_allclose(got, (ev.distance + sum(dist)) / 3)

@@ -81,13 +81,13 @@ def test_hop_fwd_is_orbitally_unstable_and_its_twins_fall_when_the_growth_says(h
     g = [float(t.growth[0]) for t in tw.values()]
     assert min(g) > 0.7
     assert max(g) - min(g) < 0.1
-    period = load_preset_summary_period(hop)
+    period = hop_period(hop)
     later = np.mean([tw[1e-6, s].survival[0] - tw[1e-4, s].survival[0] for s in (0, 1)])
     predicted = math.log(100) / (np.mean(g) / period)
     assert later == pytest.approx(predicted, rel=0.25)
 
 
-def load_preset_summary_period(preset) -> float:
+def hop_period(preset) -> float:
     """Mean hop period (s) of the preset's first 6 s, from the gait analysis's stride duration."""
     from reflexcore.simulator import simulate
     from reflexcore.gait import analyze
