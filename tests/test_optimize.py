@@ -623,3 +623,22 @@ def test_staged_search_passes_a_stage_at_its_first_new_best_and_records_its_spee
     shipped = load_preset(out)
     assert shipped.objective == load_preset("hop_fwd").objective
     assert [s["stage"] for s in shipped.meta["search"]["stages"]] == [0, 1]
+
+
+def test_staged_search_provenance_counts_the_attempts_it_restarted(tmp_path, staged_search):
+    """A stage whose criterion is out of reach restarts; the written preset's meta lists every restarted
+    attempt from its checkpoint (1 generation each here) and adds them to the totals, so a preset's
+    provenance does not hide the compute of dropped attempts."""
+    from reflexcore.preset import load_preset
+    out = tmp_path / "hop.toml"
+    rc = staged_search.main(["hop_fwd", str(out), "--stages", "0.2", "--popsize", "4", "--workers", "1",
+                             "--sigma", "0.001", "--stage-generations", "1", "--speed-fraction", "100",
+                             "--hours", "0.002", "--workdir", str(tmp_path / "work")])
+    assert rc == 0
+    m = load_preset(out).meta["search"]
+    (kept,) = m["stages"]
+    assert kept["attempt"] >= 1, "the 7 s budget should fit more than one 1-generation attempt"
+    assert [(r["stage"], r["attempt"], r["generations"]) for r in m["abandoned"]] == [
+        (0, j, 1) for j in range(kept["attempt"])]
+    assert m["generations_with_abandoned"] == kept["generations"] + kept["attempt"]
+    assert m["wall_s_with_abandoned"] >= m["wall_s"] + sum(r["wall_s"] for r in m["abandoned"]) - 0.05 * len(m["abandoned"]) - 1e-9

@@ -128,6 +128,20 @@ def best_attempt(work: Path, k: int, attempt: int) -> dict | None:
     return min(states, key=lambda st: st["best_cost"], default=None)
 
 
+def abandoned_attempts(work: Path, history: list[dict]) -> list[dict]:
+    """The attempts that restarted before each recorded one (stage k's attempts 0..attempt-1), from their
+    checkpoints: provenance counts the compute they took, not only the attempts that were kept."""
+    out = []
+    for r in history:
+        for j in range(r["attempt"]):
+            if (c := work / f"stage{r['stage']}.{j}.ckpt").exists():
+                st = load_checkpoint(c)
+                out.append({"stage": r["stage"], "attempt": j, "generations": int(st["generation"]),
+                            "evaluations": int(st["evaluations"]), "wall_s": round(float(st["wall_s"]), 1),
+                            "stop": st["stop_reason"], "J": float(st["best_cost"])})
+    return out
+
+
 def stage_score(stage_preset, a, k):
     """The score of a lengthening stage: speed-weighted, averaged over perturbed variants and plus the
     stability terms if asked."""
@@ -277,23 +291,27 @@ def main(argv=None) -> int:
                       "t_sim": t_sim, "velocity": v, "params": params.tolist()}
             history = [{kk: vv for kk, vv in r.items() if kk != "params"} for r in done + [record]]
             cmd = "python tools/staged_search.py " + " ".join(shlex.quote(x) for x in (argv or sys.argv[1:]))
-            meta = {**start.meta, "search": {"command": cmd, "seed": a.seed, "stages": history,
-                                             "generations": int(sum(r["generations"] for r in history)),
-                                             "evaluations": int(sum(r["evaluations"] for r in history)),
-                                             "wall_s": round(sum(r["wall_s"] for r in history), 1),
-                                             "J_final_stage": best_j}}
+            dropped = abandoned_attempts(work, history)
+            gens, wall = sum(r["generations"] for r in history), sum(r["wall_s"] for r in history)
+            meta = {**start.meta, "search": {
+                "command": cmd, "seed": a.seed, "stages": history, "generations": int(gens),
+                "evaluations": int(sum(r["evaluations"] for r in history)), "wall_s": round(wall, 1),
+                "J_final_stage": best_j, "abandoned": dropped,
+                "generations_with_abandoned": int(gens + sum(r["generations"] for r in dropped)),
+                "wall_s_with_abandoned": round(wall + sum(r["wall_s"] for r in dropped), 1)}}
             save_preset(dataclasses.replace(start, params=params, meta=meta), out)
             print(f"stage {k}.{attempt} ({t_max:g} s, effort {'on' if effort else 'off'}): J {best_j:.3f} "
                   f"t_sim {t_sim:.2f} v {v:.2f} after {res.generations} generations ({record['stop']}); wrote {out}",
                   flush=True)
             done.append(record)
             status_file.write_text(json.dumps(done))
-            if res.stop_reason == "wall_time":
+            if reached or (effort and res.stop_reason != "wall_time"):
+                break
+            if res.stop_reason == "wall_time" or time.time() >= t_end:  # no restart past the budget
                 done.pop()
                 status_file.write_text(json.dumps(done))
-                return 0  # the checkpoint continues this attempt next time
-            if reached or effort:
-                break
+                print(f"--hours {a.hours:g} spent in stage {k}; re-run the command to continue", flush=True)
+                return 0  # the checkpoints continue this stage next time
             done.pop()  # not reached: the attempt is history only through its checkpoint
             status_file.write_text(json.dumps(done))
             attempt += 1
