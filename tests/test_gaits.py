@@ -60,7 +60,7 @@ ROWS = {
     "hop_bkw": (lambda v: v <= -1.0, "hop"),
     "run": (lambda v: v >= 3.0, "run"),
 }
-REACHED = {"walk_fwd"}  # presets that meet their row today (README, 'Gait presets')
+REACHED = {"walk_fwd", "walk_bkw"}  # presets that meet their row today (README, 'Gait presets')
 
 
 @pytest.fixture(scope="module")
