@@ -200,3 +200,13 @@ def test_walk_fwd_robust_keeps_walking_from_twin_starts_and_walk_fwd_does_not():
                                           seed=np.arange(6)).survival
     assert np.all(out["walk_fwd_robust"] >= 30.0 - 1e-6), out
     assert np.sum(out["walk_fwd"] < 30.0) >= 4, out
+
+
+def test_the_backward_walker_settles_from_most_perturbed_starts_and_is_not_a_time_step_artefact():
+    """README (walk_bkw's provenance): from 8 starts perturbed by 0.01 (m/s, rad/s), walk_bkw reaches 10 s
+    from most (5 of 8 measured), and at half the time step (0.5 ms) it still walks well past the
+    3 s where the earlier searches stalled (measured: falls at 19.1 s)."""
+    from reflexcore.evaluate import evaluate_batch
+    bkw = load_preset("walk_bkw")
+    assert np.sum(stability.start_basin(bkw, bkw.params, 0.01, n=8, t_end=10.0) >= 10.0) >= 4
+    assert evaluate_batch(bkw.params[None], bkw, timestep=0.0005).t_sim[0] >= 15.0
