@@ -626,9 +626,9 @@ def test_staged_search_passes_a_stage_at_its_first_new_best_and_records_its_spee
 
 
 def test_staged_search_provenance_counts_the_attempts_it_restarted(tmp_path, staged_search):
-    """A stage whose criterion is out of reach restarts; the written preset's meta lists every restarted
-    attempt from its checkpoint (1 generation each here) and adds them to the totals, so a preset's
-    provenance does not hide the compute of dropped attempts."""
+    """A stage whose criterion is out of reach restarts until --hours is spent, then the call returns (it
+    used to restart forever). The written preset's meta lists every restarted attempt from its checkpoint
+    (1 generation each here) and adds them to the totals: provenance does not hide dropped attempts."""
     from reflexcore.preset import load_preset
     out = tmp_path / "hop.toml"
     rc = staged_search.main(["hop_fwd", str(out), "--stages", "0.2", "--popsize", "4", "--workers", "1",
