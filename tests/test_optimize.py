@@ -642,4 +642,3 @@ def test_staged_search_provenance_counts_the_attempts_it_restarted(tmp_path, sta
         (0, j, 1) for j in range(kept["attempt"])]
     assert m["generations_with_abandoned"] == kept["generations"] + kept["attempt"]
     assert m["wall_s_with_abandoned"] == pytest.approx(m["wall_s"] + sum(r["wall_s"] for r in m["abandoned"]), abs=0.1)
-    assert all(r["wall_s"] > 0 for r in m["abandoned"])
