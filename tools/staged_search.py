@@ -7,7 +7,8 @@ stage runs the preset's full objective (effort on) for --final-generations; its 
 effort-free survivor only if it still passes the last criterion (the full objective can prefer a
 fall before the effort window, FEASIBILITY.md's trap). Every stage is a
 checkpointed `optimize()` run: re-running the same command continues where it stopped. The result
-is written as a preset with the whole stage history in [meta.search].
+is written as a preset with the whole stage history in [meta.search], restarted attempts included
+(`abandoned`, counted in `generations_with_abandoned` and `wall_s_with_abandoned`).
 
 --speed-weight K (> 1) ranks the sv = 0 lengthening stages by K |1 - v/v_tgt| + (1 - t_sim/t_max):
 with the paper's K = 1 the search traded speed for survival (0.36 m/s at 16 s); with K = 4 it kept
