@@ -123,24 +123,28 @@ def stability_shaped(preset, base_score, weight: float, nthread: int, horizon: f
     return score
 
 
+def attempt_checkpoint(work: Path, k: int, attempt: int) -> Path:
+    """Where attempt `attempt` of stage k keeps its optimize() checkpoint."""
+    return work / f"stage{k}.{attempt}.ckpt"
+
+
+def earlier_attempts(work: Path, k: int, attempt: int) -> list[tuple[int, dict]]:
+    """(j, checkpoint state) of stage k's attempts j < `attempt` that left a checkpoint."""
+    return [(j, load_checkpoint(c)) for j in range(attempt) if (c := attempt_checkpoint(work, k, j)).exists()]
+
+
 def best_attempt(work: Path, k: int, attempt: int) -> dict | None:
     """The checkpoint state of the best (lowest J) of stage k's attempts before `attempt`, or None."""
-    states = [load_checkpoint(c) for j in range(attempt) if (c := work / f"stage{k}.{j}.ckpt").exists()]
-    return min(states, key=lambda st: st["best_cost"], default=None)
+    return min((st for _, st in earlier_attempts(work, k, attempt)), key=lambda st: st["best_cost"], default=None)
 
 
 def abandoned_attempts(work: Path, history: list[dict]) -> list[dict]:
     """The attempts that restarted before each recorded one (stage k's attempts 0..attempt-1), from their
     checkpoints: provenance counts the compute they took, not only the attempts that were kept."""
-    out = []
-    for r in history:
-        for j in range(r["attempt"]):
-            if (c := work / f"stage{r['stage']}.{j}.ckpt").exists():
-                st = load_checkpoint(c)
-                out.append({"stage": r["stage"], "attempt": j, "generations": int(st["generation"]),
-                            "evaluations": int(st["evaluations"]), "wall_s": round(float(st["wall_s"]), 1),
-                            "stop": st["stop_reason"], "J": float(st["best_cost"])})
-    return out
+    return [{"stage": r["stage"], "attempt": j, "generations": int(st["generation"]),
+             "evaluations": int(st["evaluations"]), "wall_s": round(float(st["wall_s"]), 1),
+             "stop": st["stop_reason"], "J": float(st["best_cost"])}
+            for r in history for j, st in earlier_attempts(work, r["stage"], r["attempt"])]
 
 
 def stage_score(stage_preset, a, k):
@@ -267,7 +271,7 @@ def main(argv=None) -> int:
                     reached.update(generation=ev["generation"], t_sim=t_sim, v=v)
                     stop.set()
 
-            ckpt = work / f"stage{k}.{attempt}.ckpt"
+            ckpt = attempt_checkpoint(work, k, attempt)
             res = optimize(stage_preset, settings, checkpoint=ckpt, resume=ckpt.exists(),
                            log_csv=work / f"stage{k}.{attempt}.csv", progress=progress, stop_event=stop,
                            score=None if effort else stage_score(stage_preset, a, k))
