@@ -16,7 +16,8 @@ with the paper's K = 1 the search traded speed for survival (0.36 m/s at 16 s); 
 
 For the speed objectives of hopping and running (sv = +-1: J = -+d/t_max), a candidate that lunges
 and falls beats one that survives standing, so their lengthening stages can use the target-speed
-objective instead (--early-v-tgt), which rewards survival at speed.
+objective instead (--early-v-tgt), which rewards survival at speed. Their criterion is then a
+fraction of that v_tgt (--speed-fraction 0.5 with --early-v-tgt 3 asks for 1.5 m/s).
 
 Usage: python tools/staged_search.py PRESET OUT.toml [--seed S] [--workers N] [--hours H] [--workdir D]
 """
@@ -181,7 +182,9 @@ def main(argv=None) -> int:
     ap.add_argument("--window", type=int, default=200, help="generations of the convergence rule per stage")
     ap.add_argument("--restart-sigma", type=float, default=0.1, help="initial sigma of every stage after the first, and of restarts")
     ap.add_argument("--min-sigma", type=float, default=0.01, help="restart a stage attempt whose sigma fell below this")
-    ap.add_argument("--speed-fraction", type=float, default=0.5, help="stage criterion, see good_enough()")
+    ap.add_argument("--speed-fraction", type=float, default=0.5,
+                    help="stage criterion, see good_enough(): a fraction of v_tgt for sv = 0 stages "
+                         "(--early-v-tgt makes the lengthening stages sv = 0), m/s for sv = +-1")
     ap.add_argument("--speed-weight", type=float, default=1.0,
                     help="lengthening stages with sv = 0 rank candidates by w_vel (K |1 - v_mean/v_tgt| + 1 - t_sim/t_max) "
                          "instead of the paper's K = 1: a larger K keeps the search at the target speed rather "
