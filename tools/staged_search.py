@@ -276,7 +276,7 @@ def main(argv=None) -> int:
 
             ckpt = attempt_checkpoint(work, k, attempt)
             res = optimize(stage_preset, settings, checkpoint=ckpt, resume=ckpt.exists(),
-                           log_csv=work / f"stage{k}.{attempt}.csv", progress=progress, stop_event=stop,
+                           log_csv=ckpt.with_suffix(".csv"), progress=progress, stop_event=stop,
                            score=None if effort else stage_score(stage_preset, a, k))
             # a restart that ends worse than an earlier attempt of this stage continues from that one's best
             best_earlier = best_attempt(work, k, attempt)
