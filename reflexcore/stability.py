@@ -9,7 +9,8 @@ A section (heel strikes), not the distance at equal times, removes the phase shi
 cycle keeps forever. Only strides before the distance first exceeds `cap` count (linear regime).
 Meaningful for hops; for our walkers, swing-foot scuffs add heel strikes at other phases (README).
 start_basin asks a coarser question: does the gait survive from starts perturbed by a small but finite
-amount (0.005-0.05 m/s, rad/s), or only from its one designed state?
+amount (0.005-0.05 m/s, rad/s), or only from its one designed state? parameter_neighbourhood asks it of
+the 71 gains: how long do the neighbours that a CMA-ES step of size sigma would sample survive?
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import pathway
 from .evaluate import evaluate_batch
 from .gait import CONTACT_THRESHOLD_BW, contact, heel_strikes
 from .names import COORDS, TRANSLATIONAL
@@ -131,3 +133,14 @@ def start_basin(preset, params, noise: float, *, n: int = 8, t_end: float = 10.0
     P = np.asarray(params, float)[None, :]
     return np.array([evaluate_batch(P, perturbed_start(short, d), nthread=nthread).t_sim[0]
                      for d in np.random.RandomState(seed).randn(n, len(COORDS)) * noise])
+
+
+def parameter_neighbourhood(preset, params, sigma: float, *, n: int = 48, t_end: float = 30.0, seed: int = 1,
+                            nthread: int = 1) -> np.ndarray:
+    """(n,) s, sorted: when n neighbours params + sigma x standard normal (parameter units, clipped to the
+    bounds) fall from the preset's start (t_end if not). A lengthening search samples exactly such
+    neighbours: if even at sigma 0.002 they all fall long before the centre does, the centre's survival
+    is a lucky trajectory and ranking by survival only selects luckier ones (README, hop provenance)."""
+    P = np.clip(np.asarray(params, float) + sigma * np.random.RandomState(seed).randn(n, pathway.N_PARAMS),
+                pathway.LOWER, pathway.UPPER)
+    return np.sort(evaluate_batch(P, preset, duration=float(t_end), nthread=nthread).t_sim)

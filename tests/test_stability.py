@@ -210,3 +210,24 @@ def test_the_backward_walker_settles_from_most_perturbed_starts_and_is_not_a_tim
     bkw = load_preset("walk_bkw")
     assert np.sum(stability.start_basin(bkw, bkw.params, 0.01, n=8, t_end=10.0) >= 10.0) >= 4
     assert evaluate_batch(bkw.params[None], bkw, timestep=0.0005).t_sim[0] >= 15.0
+
+
+def test_parameter_neighbourhood_at_zero_sigma_repeats_the_centre_and_is_seeded():
+    """sigma 0 gives n copies of the centre's own fall time; the same seed gives the same neighbours."""
+    hop = load_preset("hop_bkw")
+    np.testing.assert_allclose(stability.parameter_neighbourhood(hop, hop.params, 0.0, n=2, t_end=10.0), 8.362,
+                               atol=0.01)
+    a = stability.parameter_neighbourhood(hop, hop.params, 0.01, n=3, t_end=4.0, seed=7)
+    np.testing.assert_array_equal(a, stability.parameter_neighbourhood(hop, hop.params, 0.01, n=3, t_end=4.0, seed=7))
+    assert np.all(np.diff(a) >= 0)
+
+
+def test_the_hops_neighbours_all_fall_early_and_the_runs_do_not():
+    """README (hop provenance): 48 neighbours at sigma 0.002 (seed 1). hop_bkw's all fall by 5.6 s
+    (measured max 5.57 s) although it survives 8.36 s itself: a lucky trajectory, which is why its
+    lengthening stages stall. 9 of run's 48 run the full 30 s."""
+    hop, run = load_preset("hop_bkw"), load_preset("run")
+    h = stability.parameter_neighbourhood(hop, hop.params, 0.002, t_end=10.0, nthread=2)
+    r = stability.parameter_neighbourhood(run, run.params, 0.002, t_end=30.0, nthread=2)
+    assert h[-1] < 6.5 and np.median(h) < 4.5, h
+    assert np.sum(r >= 30.0 - 1e-6) >= 5, r
