@@ -231,3 +231,14 @@ def test_the_hops_neighbours_all_fall_early_and_the_runs_do_not():
     r = stability.parameter_neighbourhood(run, run.params, 0.002, t_end=30.0, nthread=2)
     assert h[-1] < 6.5 and np.median(h) < 4.5, h
     assert np.sum(r >= 30.0 - 1e-6) >= 5, r
+
+
+def test_the_hop_cycles_grow_too_fast_to_last_30_s():
+    """README: along 3 probe directions (seeds 0-2) the hops' twins grow by 0.83-1.07 per hop, far above
+    the 0.42 per hop (37 e-folds, double precision to order 1, in 88 hops of 0.34 s) that a 30 s hop allows."""
+    for name in ("hop_bkw", "hop_fwd"):
+        p = load_preset(name)
+        tw = stability.twin_growth(BatchSimulator(6, nthread=2), np.repeat(p.params[None], 3, axis=0), p.qpos_si(),
+                                   p.qvel_si(), 10.0, seed=np.arange(3))
+        assert np.all(tw.growth > 0.7), (name, tw.growth)
+        assert np.all(tw.survival < 6.0), (name, tw.survival)
