@@ -225,7 +225,7 @@ def test_parameter_neighbourhood_at_zero_sigma_repeats_the_centre_and_is_seeded(
 def test_the_hops_neighbours_all_fall_early_and_the_runs_do_not():
     """README (hop provenance): 48 neighbours at sigma 0.002 (seed 1). hop_bkw's all fall by 5.6 s
     (measured max 5.57 s) although it survives 8.36 s itself: a lucky trajectory, which is why its
-    lengthening stages stall. run's median neighbour (measured 8.90 s) outlives the hop's longest, and 2 of its
+    lengthening stages stall. run's median neighbour (measured 8.36 s) outlives the hop's longest, and 9 of its
     48 run the full 30 s."""
     hop, run = load_preset("hop_bkw"), load_preset("run")
     h = stability.parameter_neighbourhood(hop, hop.params, 0.002, t_end=10.0, nthread=2)
