@@ -19,7 +19,7 @@ def _perturbed(params: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
     from . import pathway
     rng = np.random.default_rng(seed)
     P = params[None, :] + 0.01 * rng.standard_normal((n, params.size))
-    return np.clip(P, pathway.LOWER, pathway.UPPER)
+    return pathway.clip_vector(P)
 
 
 def bare_us_per_step(preset: Preset, timestep: float, steps: int, repeats: int) -> float:

@@ -141,6 +141,5 @@ def parameter_neighbourhood(preset, params, sigma: float, *, n: int = 48, t_end:
     bounds) fall from the preset's start (t_end if not). A lengthening search samples exactly such
     neighbours: if even at sigma 0.002 they all fall long before the centre does, the centre's survival
     is a lucky trajectory and ranking by survival only selects luckier ones (README, hop provenance)."""
-    P = np.clip(np.asarray(params, float) + sigma * np.random.RandomState(seed).randn(n, pathway.N_PARAMS),
-                pathway.LOWER, pathway.UPPER)
+    P = pathway.clip_vector(np.asarray(params, float) + sigma * np.random.RandomState(seed).randn(n, pathway.N_PARAMS))
     return np.sort(evaluate_batch(P, preset, duration=float(t_end), nthread=nthread).t_sim)

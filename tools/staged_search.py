@@ -85,7 +85,7 @@ def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, ag
     def score(P, ev):
         scores = [base_score(P, ev)]
         for e, vp in zip(E, variants):
-            Pj = np.clip(P + noise * e, pathway.LOWER, pathway.UPPER)
+            Pj = pathway.clip_vector(P + noise * e)
             scores.append(base_score(Pj, evaluate_batch(Pj, vp, nthread=nthread)))
         return np.max(scores, axis=0) if aggregate == "max" else np.mean(scores, axis=0)
     return score
