@@ -227,8 +227,12 @@ class TunerApp:
 
     @_locked
     def import_preset(self, filename: str, content: bytes) -> Preset:
-        preset = self.state.import_text(content, source=os.path.basename(filename or "upload"))
-        self.preset_key = self.library.add(preset)
+        preset = self.state.parse_text(content, source=os.path.basename(filename or "upload"))
+        # library, then state, then key: a thread that sees the new state or key (read without the
+        # lock, as the browser tests do) also sees the dropdown entry
+        key = self.library.add(preset)
+        self.state.load(preset)
+        self.preset_key = key
         self.panels.sync()
         self._restart()
         return preset

@@ -290,6 +290,14 @@ class TunerState:
     def import_text(self, text: Any, source: str = "upload") -> Preset:
         """Parse preset TOML text (bytes or str) validated like the CLI and load it; InputError with
         the PresetError message if refused (nothing changes then)."""
+        preset = self.parse_text(text, source)
+        self.load(preset)
+        return preset
+
+    @staticmethod
+    def parse_text(text: Any, source: str = "upload") -> Preset:
+        """The Preset in TOML text (bytes or str), validated like the CLI; InputError naming the
+        field if refused. Loads nothing."""
         if isinstance(text, (bytes, bytearray)):
             if len(text) > MAX_PRESET_BYTES:
                 raise InputError(f"{source}: file too large ({len(text)} bytes > {MAX_PRESET_BYTES})")
@@ -305,7 +313,6 @@ class TunerState:
             preset = loads_preset(text, source=source)
         except PresetError as e:
             raise InputError(str(e)) from None
-        self.load(preset)
         return preset
 
     def current_preset(self, name: str | None = None, description: str | None = None) -> Preset:
