@@ -105,7 +105,7 @@ def test_walk_fwd_robust_walks_and_outlasts_walk_fwd_under_perturbations():
 
 def test_the_run_runs_30_s_in_run_class_though_short_of_its_row(thirty_seconds):
     """README ('Gait presets'): the shipped run does not fall in 30 s, is classed a run (flight phases,
-    alternating feet) and goes 2.80 m/s over its strides: faster than the 2.69 m/s set it replaced,
+    alternating feet) and goes 2.80 m/s over its strides (2.63 m/s three links earlier),
     slower than its row's 3.0 m/s (so its row above stays a strict xfail)."""
     s = thirty_seconds["run"]
     assert not s["fell"] and s["gait"] == "run" and s["flight"] > 0.1, s
