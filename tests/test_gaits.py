@@ -90,7 +90,7 @@ def test_walk_fwd_robust_walks_and_outlasts_walk_fwd_under_perturbations():
     import numpy as np
 
     from reflexcore.evaluate import evaluate_batch
-    from reflexcore.pathway import LOWER, UPPER
+    from reflexcore.pathway import clip_vector
     rob, fra = load_preset("walk_fwd_robust"), load_preset("walk_fwd")
     r = simulate(rob.params, rob.qpos_si(), rob.qvel_si(), 30.0)
     s = summarize(r, rob.objective)
@@ -98,7 +98,7 @@ def test_walk_fwd_robust_walks_and_outlasts_walk_fwd_under_perturbations():
     half = evaluate_batch(rob.params[None], rob, timestep=0.0005)
     assert half.t_sim[0] >= 30.0 - 1e-6
     noise = 0.001 * np.random.RandomState(0).randn(8, 71)
-    alive = {p.name: int(np.sum(evaluate_batch(np.clip(p.params + noise, LOWER, UPPER), p).t_sim >= 30.0 - 1e-6))
+    alive = {p.name: int(np.sum(evaluate_batch(clip_vector(p.params + noise), p).t_sim >= 30.0 - 1e-6))
              for p in (rob, fra)}
     assert alive["walk_fwd_robust"] > alive["walk_fwd"], alive
 

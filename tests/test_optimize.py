@@ -268,7 +268,7 @@ def test_dask_resubmits_lost_chunks(walk, cluster, tmp_path):
     import functools
     s = OptimizeSettings(duration=0.5, scheduler=cluster.scheduler_address)
     rng = np.random.default_rng(5)
-    P = np.clip(walk.params + 0.1 * rng.standard_normal((6, 71)), LOWER, UPPER)
+    P = pathway.clip_vector(walk.params + 0.1 * rng.standard_normal((6, 71)))
     fn = functools.partial(flaky_evaluate, marker_dir=str(tmp_path))
     b = opt._DaskBackend(cluster.scheduler_address, walk, s, fn=fn)
     try:
@@ -563,14 +563,13 @@ def test_first_candidate_is_the_starting_mean(walk, monkeypatch):
 def test_robust_score_is_the_mean_over_fixed_perturbations(walk, staged_search):
     """staged_search.robust: the candidate's score averaged with n perturbed copies (same noise every call)."""
     import dataclasses
-    from reflexcore.pathway import LOWER, UPPER
     short = dataclasses.replace(walk, objective=dataclasses.replace(walk.objective, t_max=0.6))
     base = lambda P, ev: np.asarray(ev.distance, float)
     score = staged_search.robust(short, base, 2, 0.05, seed=7, nthread=1)
     P = walk.params[None]
     ev = evaluate.evaluate_batch(P, short, nthread=1)
     E = np.random.RandomState(7).randn(2, 71)
-    variants = [evaluate.evaluate_batch(np.clip(P + 0.05 * e, LOWER, UPPER), short, nthread=1).distance for e in E]
+    variants = [evaluate.evaluate_batch(pathway.clip_vector(P + 0.05 * e), short, nthread=1).distance for e in E]
     assert all(abs(v[0] - ev.distance[0]) > 1e-3 for v in variants)  # the perturbations matter
     got = score(P, ev)
     np.testing.assert_allclose(got, (ev.distance + sum(variants)) / 3)

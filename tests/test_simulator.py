@@ -22,7 +22,7 @@ def preset():
 
 def population(preset, n, scale=0.05, seed=0):
     rng = np.random.default_rng(seed)
-    return np.clip(preset.params + scale * rng.standard_normal((n, pathway.N_PARAMS)), pathway.LOWER, pathway.UPPER)
+    return pathway.clip_vector(preset.params + scale * rng.standard_normal((n, pathway.N_PARAMS)))
 
 
 def test_deterministic_bit_for_bit(preset):

@@ -143,7 +143,7 @@ def test_each_candidate_has_its_own_probe_and_a_per_row_seed_is_its_single_run(h
     """probe_seeds: the same for equal rows, different for different rows; twin_growth with per-row seeds
     gives each row what a run with that row's seed alone gives (no cross-talk between rows)."""
     from reflexcore import pathway
-    other = np.clip(hop.params + 1e-3, pathway.LOWER, pathway.UPPER)
+    other = pathway.clip_vector(hop.params + 1e-3)
     P = np.stack([hop.params, other, hop.params])
     k = stability.probe_seeds(P)
     assert k[0] == k[2] != k[1]
