@@ -641,3 +641,23 @@ def test_staged_search_provenance_counts_the_attempts_it_restarted(tmp_path, sta
         (0, j, 1) for j in range(kept["attempt"])]
     assert m["generations_with_abandoned"] == kept["generations"] + kept["attempt"]
     assert m["wall_s_with_abandoned"] == pytest.approx(m["wall_s"] + sum(r["wall_s"] for r in m["abandoned"]), abs=0.1)
+
+
+def test_keep_at_limit_ends_a_stage_at_its_generation_limit_instead_of_restarting(tmp_path, staged_search):
+    """--keep-at-limit: a stage whose criterion is out of reach ends after --stage-generations (no restarted
+    attempt, stop 'generations') and the search goes on to the final stage, which keeps the effort-free
+    best because it also misses the criterion; the written preset carries exactly those two stages."""
+    import json
+    from reflexcore.preset import load_preset
+    out = tmp_path / "hop.toml"
+    rc = staged_search.main(["hop_fwd", str(out), "--stages", "0.2", "--popsize", "4", "--workers", "1",
+                             "--sigma", "0.001", "--min-sigma", "0.0001", "--stage-generations", "2", "--speed-fraction", "100",
+                             "--keep-at-limit", "--final-generations", "1", "--hours", "0.1",
+                             "--workdir", str(tmp_path / "work")])
+    assert rc == 0
+    lengthen, final = json.loads((tmp_path / "work" / "stages.json").read_text())
+    assert (lengthen["attempt"], lengthen["stop"], lengthen["generations"]) == (0, "generations", 2)
+    assert final["effort"] and final["generations"] == 1
+    m = load_preset(out).meta["search"]
+    assert m["abandoned"] == [] and m["generations"] == 3
+    assert np.allclose(load_preset(out).params, lengthen["params"])

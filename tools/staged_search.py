@@ -2,7 +2,9 @@
 
 Stages lengthen t_max (default 3, 6, 12, 20, 30 s) with the effort term off (w_act = 0); a stage
 ends when the best candidate so far survives the stage's t_max at >= 50% of the target speed
-(sv = 0) or >= 0.5 m/s in the right direction (sv = +-1; --speed-fraction), or after --stage-generations. A final
+(sv = 0) or >= 0.5 m/s in the right direction (sv = +-1; --speed-fraction). A stage attempt that ends short of
+it (--stage-generations, the sigma floor, convergence) restarts from its best with a new seed, unless
+--keep-at-limit ends the stage at --stage-generations and goes on from its best. A final
 stage runs the preset's full objective (effort on) for --final-generations; its result replaces the
 effort-free survivor only if it still passes the last criterion (the full objective can prefer a
 fall before the effort window, FEASIBILITY.md's trap). Every stage is a
@@ -192,6 +194,11 @@ def main(argv=None) -> int:
     ap.add_argument("--refine", action="store_true",
                     help="stages do not stop at their criterion (run to --stage-generations, the sigma floor or --hours): "
                          "for refining a preset that already passes, e.g. with --robust-variants")
+    ap.add_argument("--keep-at-limit", action="store_true",
+                    help="a lengthening stage that reaches --stage-generations short of its criterion ends there and "
+                         "the search goes on from its best, instead of restarting: a bounded search, and the way to "
+                         "finish a stopped one reproducibly (the same command with --stage-generations set to the "
+                         "generation its checkpoint holds)")
     ap.add_argument("--robust-variants", type=int, default=0,
                     help="also simulate this many perturbed copies of every candidate and rank by the mean score")
     ap.add_argument("--robust-aggregate", choices=("mean", "max"), default="mean",
@@ -313,7 +320,7 @@ def main(argv=None) -> int:
                   flush=True)
             done.append(record)
             status_file.write_text(json.dumps(done))
-            if reached or (effort and res.stop_reason != "wall_time"):
+            if reached or (effort and res.stop_reason != "wall_time") or (a.keep_at_limit and res.stop_reason == "generations"):
                 break
             if res.stop_reason == "wall_time" or time.time() >= t_end:  # no restart past the budget
                 done.pop()
