@@ -21,6 +21,20 @@ TABLE3 = {  # w_vel, v_tgt, sv, w_act (PAPER.md section 4)
 }
 
 
+def test_the_engine_is_the_build_the_presets_were_tuned_on():
+    """The presets are chaotic trajectories tuned on one MuJoCo build (pyproject's pin): under 4.1.0
+    walk_fwd goes 1.28 m/s, out of its row (README, 'Gait presets'). Say so plainly, not as a gait failure."""
+    import re
+    from pathlib import Path
+
+    import mujoco
+    pin = re.search(r'"mujoco==([0-9.]+)"', (Path(__file__).parents[1] / "pyproject.toml").read_text())
+    assert pin, "pyproject.toml must pin mujoco to the build the presets were tuned on"
+    assert mujoco.__version__ == pin.group(1), (
+        f"mujoco {mujoco.__version__} is installed; the presets were tuned on {pin.group(1)}: "
+        f"pip install -e . installs it")
+
+
 def test_all_five_presets_ship():
     assert set(TABLE3) <= set(list_presets())
 
