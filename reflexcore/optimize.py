@@ -52,6 +52,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import cma
+import mujoco
 import numpy as np
 
 from . import evaluate as _evaluate
@@ -204,12 +205,17 @@ def check_checkpoint(state: dict, preset: Preset, settings: OptimizeSettings, pa
     """CheckpointError naming the first difference between `state` and this preset/settings.
 
     Must match: preset name, params, initial state, objective (t_max = duration), timestep, duration,
-    seed, sigma, popsize. May differ: generations, wall_time, min_progress, window, workers, scheduler."""
+    seed, sigma, popsize, and the MuJoCo build it was written under. May differ: generations, wall_time, min_progress, window, workers, scheduler."""
     fp = fingerprint(preset, settings)
     for k, v in fp.items():
         if state["fingerprint"].get(k) != v:
             raise CheckpointError(f"{path}: checkpoint does not match this run: {_FP_WORDS[k]} differs "
                                   f"(checkpoint {state['fingerprint'].get(k)!r}, this run {v!r})")
+    built = state.get("versions", {}).get("mujoco")  # absent in checkpoints older than this check
+    if built is not None and built != mujoco.__version__:
+        raise CheckpointError(f"{path}: checkpoint was written under MuJoCo {built}, this is MuJoCo "
+                              f"{mujoco.__version__}: the same parameters give other trajectories, so resuming "
+                              f"would splice two searches (install mujoco=={built}, or start afresh)")
     ident = _cma_identity(settings)
     for k, v in ident.items():
         if state["cma"].get(k) != v:
@@ -240,7 +246,8 @@ def save_checkpoint(path: str | os.PathLike, state: dict) -> None:
     """Atomically pickle the run state: format, version, fingerprint, cma (seed, sigma, popsize),
     settings, generation, evaluations, wall_s, best_params, best_cost, history (one dict per
     generation), es (bytes of es.pickle_dumps(), which holds the sampler's RandomState), stop_reason,
-    and, for information, versions and numpy's global RNG state (not used on resume)."""
+    versions (cma, numpy, mujoco: a resume under another MuJoCo build is refused) and, for information,
+    numpy's global RNG state (not used on resume)."""
     _atomic_write(path, pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL))
 
 
@@ -295,7 +302,7 @@ def _new_state(preset: Preset, settings: OptimizeSettings) -> dict:
         "generation": 0, "evaluations": 0, "wall_s": 0.0,
         "best_params": None, "best_cost": math.inf, "history": [],
         "es": es.pickle_dumps(), "stop_reason": None,
-        "versions": {"cma": cma.__version__, "numpy": np.__version__},
+        "versions": {"cma": cma.__version__, "numpy": np.__version__, "mujoco": mujoco.__version__},
     }
 
 
@@ -638,7 +645,8 @@ def command_line(source: str, settings: OptimizeSettings, *, seeds: int = 1, out
 def result_preset(preset: Preset, result: OptimizeResult | Sequence[OptimizeResult], settings: OptimizeSettings,
                   *, source: str | None = None, command: str | None = None) -> Preset:
     """`preset` with the best params found and meta['optimize'] provenance (seeds, J per seed,
-    generations, evaluations, wall time (s), final J, duration and timestep (s), reproducing command).
+    generations, evaluations, wall time (s), final J, duration and timestep (s), reproducing command,
+    cma and MuJoCo versions).
     `result` may be one run or the runs of optimize_seeds (the best is taken)."""
     runs = [result] if isinstance(result, OptimizeResult) else list(result)
     best = best_of(runs)
@@ -661,6 +669,7 @@ def result_preset(preset: Preset, result: OptimizeResult | Sequence[OptimizeResu
         "start": preset.name,
         "command": command or command_line(source or preset.name, settings, seeds=len(runs)),
         "cma": cma.__version__,
+        "mujoco": mujoco.__version__,
         "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     meta = dict(preset.meta)

@@ -13,6 +13,7 @@ import threading
 import time
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -361,6 +362,20 @@ def test_mismatched_checkpoint(walk, reference, tmp_path, change, words):
     assert optimize(walk, ok, checkpoint=ck, resume=True).generations == 2
 
 
+def test_checkpoint_from_another_mujoco_build_is_refused(walk, reference, tmp_path):
+    """The same parameters give other trajectories under another MuJoCo build: no splicing of searches."""
+    state = load_checkpoint(reference_ckpt(reference, tmp_path))
+    assert state["versions"]["mujoco"] == mujoco.__version__
+    other = tmp_path / "other_build.ckpt"
+    opt.save_checkpoint(other, {**state, "versions": {**state["versions"], "mujoco": "3.9.9"}})
+    with pytest.raises(CheckpointError) as e:
+        optimize(walk, OptimizeSettings(generations=N_REF, **REF), checkpoint=other, resume=True)
+    msg = str(e.value)
+    assert str(other) in msg and "MuJoCo 3.9.9" in msg and f"this is MuJoCo {mujoco.__version__}" in msg
+    assert "mujoco==3.9.9" in msg
+    assert load_checkpoint(other)["generation"] == state["generation"]  # refused, not overwritten
+
+
 # --- CLI -------------------------------------------------------------------------------------------
 def cli(argv):
     from app import optimize_cmd
@@ -380,6 +395,7 @@ def test_cli_run_out_and_resume(tmp_path, capsys):
     m = p.meta["optimize"]
     assert m["seed"] == 9 and m["generations"] == 2 and m["evaluations"] == 8 and m["duration"] == 0.5
     assert m["timestep"] == 0.001 and m["J"] == load_checkpoint(ck)["best_cost"]
+    assert m["mujoco"] == mujoco.__version__ == load_checkpoint(ck)["versions"]["mujoco"]
     assert np.array_equal(p.params, load_checkpoint(ck)["best_params"])
     assert m["command"].startswith("reflexgait optimize initial_mean --generations 2 --seed 9 --sigma 0.2 --popsize 4")
     assert (tmp_path / "run.csv").exists()  # default log next to the checkpoint
@@ -606,7 +622,8 @@ def test_staged_search_rejects_robust_options_it_would_ignore(capsys, staged_sea
 def test_staged_search_passes_a_stage_at_its_first_new_best_and_records_its_speed_weight(tmp_path, staged_search):
     """End to end on hop_fwd: its lengthening stage (--early-v-tgt, so sv = 0) is passed by generation 1's
     best (the criterion is tested on every new best, not every 5th generation), its record says the
-    speed weight it used (2, not 1), and the written preset keeps the paper's Hop Fwd objective."""
+    speed weight it used (2, not 1), and the written preset keeps the paper's Hop Fwd objective and names
+    the MuJoCo build."""
     import json
     from reflexcore.preset import load_preset
     out = tmp_path / "hop.toml"
@@ -622,6 +639,7 @@ def test_staged_search_passes_a_stage_at_its_first_new_best_and_records_its_spee
     shipped = load_preset(out)
     assert shipped.objective == load_preset("hop_fwd").objective
     assert [s["stage"] for s in shipped.meta["search"]["stages"]] == [0, 1]
+    assert shipped.meta["search"]["mujoco"] == mujoco.__version__  # the build that made the trajectories
 
 
 def test_staged_search_provenance_counts_the_attempts_it_restarted(tmp_path, staged_search):

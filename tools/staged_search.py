@@ -34,6 +34,7 @@ import threading
 import time
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from reflexcore import pathway, stability
@@ -309,7 +310,7 @@ def main(argv=None) -> int:
             dropped = abandoned_attempts(work, history)
             gens, wall = sum(r["generations"] for r in history), sum(r["wall_s"] for r in history)
             meta = {**start.meta, "search": {
-                "command": cmd, "seed": a.seed, "stages": history, "generations": int(gens),
+                "command": cmd, "seed": a.seed, "mujoco": mujoco.__version__, "stages": history, "generations": int(gens),
                 "evaluations": int(sum(r["evaluations"] for r in history)), "wall_s": round(wall, 1),
                 "J_final_stage": best_j, "abandoned": dropped,
                 "generations_with_abandoned": int(gens + sum(r["generations"] for r in dropped)),
