@@ -119,9 +119,9 @@ def test_walk_fwd_robust_walks_and_outlasts_walk_fwd_under_perturbations():
 
 def test_the_run_runs_30_s_in_run_class_though_short_of_its_row(thirty_seconds):
     """README ('Gait presets'): the shipped run does not fall in 30 s, is classed a run (flight phases,
-    alternating feet) and goes 2.97 m/s over its strides (2.80 m/s four links earlier),
+    alternating feet) and goes 2.998 m/s over its strides (2.97 m/s one set earlier),
     just slower than its row's 3.0 m/s (so its row above stays a strict xfail)."""
     s = thirty_seconds["run"]
     assert not s["fell"] and s["gait"] == "run" and s["flight"] > 0.1, s
     assert s["double_support"] < 0.005, s["double_support"]  # README: none
-    assert 2.9 < s["velocity"] < 3.0, s["velocity"]
+    assert 2.99 < s["velocity"] < 3.0, s["velocity"]
