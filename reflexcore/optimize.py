@@ -205,7 +205,8 @@ def check_checkpoint(state: dict, preset: Preset, settings: OptimizeSettings, pa
     """CheckpointError naming the first difference between `state` and this preset/settings.
 
     Must match: preset name, params, initial state, objective (t_max = duration), timestep, duration,
-    seed, sigma, popsize, and the MuJoCo build it was written under. May differ: generations, wall_time, min_progress, window, workers, scheduler."""
+    seed, sigma, popsize, and the MuJoCo build it was written under. May differ: generations, wall_time,
+    min_progress, window, workers, scheduler."""
     fp = fingerprint(preset, settings)
     for k, v in fp.items():
         if state["fingerprint"].get(k) != v:
