@@ -26,6 +26,7 @@ class Evaluation:
     t_sim: np.ndarray      # s
     effort: np.ndarray
     status: np.ndarray     # kernel status codes
+    late_distance: np.ndarray | None = None  # m: COM x travel over [late_from, end] (evaluate_batch), else None
 
     @property
     def fell(self) -> np.ndarray:
@@ -68,11 +69,15 @@ def shards(n: int, k: int) -> list[slice]:
     return [slice(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a]
 
 
-def run_population(P, coords, velocities, *, t_end: float, effort_window, timestep: float, nthread: int):
+def run_population(P, coords, velocities, *, t_end: float, effort_window, timestep: float, nthread: int,
+                   late_from: float | None = None):
     """Simulate every row of P to the end, one shard per thread (MuJoCo and our kernel release the GIL).
 
     Shards step independently, so no thread waits for another at every step; each simulation is
-    deterministic and independent of its shard, so results never depend on nthread.
+    deterministic and independent of its shard, so results never depend on nthread. With late_from
+    (s, < t_end) it also returns how far the whole-body COM moves (x, m) from that time to the end
+    ((N,); 0 for a simulation that ended before it): what gait.analyze's velocity measures, on the
+    limit cycle and without the start-up transient that the objective's d includes.
     """
     parts = shards(P.shape[0], nthread)
     C = np.broadcast_to(np.asarray(coords, float), (P.shape[0], 9))
@@ -82,29 +87,40 @@ def run_population(P, coords, velocities, *, t_end: float, effort_window, timest
         j, sl = j_sl
         sim = simulator(sl.stop - sl.start, timestep, j)
         sim.reset(P[sl], C[sl], V[sl], t_end=t_end, effort_window=effort_window, record_dt=None)
-        return sim.run()
+        if late_from is None:
+            return sim.run(), None
+        sim.step(int(round(late_from / sim.dt)))
+        root = sim.lay.root_body
+        x_late = sim.com[:, root, 0].copy()  # a simulation that has ended keeps its last state
+        res = sim.run()
+        return res, sim.com[:, root, 0] - x_late
 
     if len(parts) == 1:
         results = [one((0, parts[0]))]
     else:
         results = list(_pool(len(parts)).map(one, enumerate(parts)))
-    cat = lambda name: np.concatenate([getattr(r, name) for r in results])
-    return BatchResult(cat("status"), cat("t_sim"), cat("distance"), cat("effort"),
-                       [m for r in results for m in r.messages])
+    cat = lambda name: np.concatenate([getattr(r, name) for r, _ in results])
+    res = BatchResult(cat("status"), cat("t_sim"), cat("distance"), cat("effort"),
+                      [m for r, _ in results for m in r.messages])
+    return res, (None if late_from is None else np.concatenate([d for _, d in results]))
 
 
 def evaluate_batch(params, preset: Preset, *, duration: float | None = None, timestep: float = DEFAULT_TIMESTEP,
-                   nthread: int | None = None, coords=None, velocities=None) -> Evaluation:
+                   nthread: int | None = None, coords=None, velocities=None,
+                   late_from: float | None = None) -> Evaluation:
     """J of every row of params (N, 71), each simulated from the preset's initial state to t_max or a fall.
 
     A simulation that diverges ends as a fall (status DIVERGED) and is scored like one; nothing raises.
+    late_from (s, in (0, t_max)): also measure the COM's travel from that time on (Evaluation.late_distance).
     """
     P = np.atleast_2d(np.asarray(params, float))
     obj = objective_for(preset, duration)
-    res = run_population(P, preset.qpos_si() if coords is None else coords,
-                         preset.qvel_si() if velocities is None else velocities, t_end=obj.t_max,
-                         effort_window=effort_window(obj.t_max), timestep=timestep,
-                         nthread=nthread or default_threads())
+    if late_from is not None and not 0 < late_from < obj.t_max:
+        raise ValueError(f"late_from = {late_from} out of range (0, t_max = {obj.t_max:g}) s")
+    res, late = run_population(P, preset.qpos_si() if coords is None else coords,
+                               preset.qvel_si() if velocities is None else velocities, t_end=obj.t_max,
+                               effort_window=effort_window(obj.t_max), timestep=timestep,
+                               nthread=nthread or default_threads(), late_from=late_from)
     j, jv, ja = cost_terms(res.distance, res.t_sim, res.effort, obj)
     return Evaluation(np.atleast_1d(j), np.atleast_1d(jv), np.atleast_1d(ja), res.distance, res.t_sim, res.effort,
-                      res.status)
+                      res.status, late)

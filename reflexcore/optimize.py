@@ -109,6 +109,7 @@ class OptimizeSettings:
     min_progress: float = 1e-5          # stop rule threshold (mean relative improvement per generation)
     window: int = 500                   # stop rule window (generations)
     timestep: float = DEFAULT_TIMESTEP  # simulation time step
+    late_from: float | None = None      # also measure d from this time on (Evaluation.late_distance), for scores
 
     def validate(self) -> "OptimizeSettings":
         """Raise ValueError naming the first bad field and its allowed range; return self."""
@@ -136,6 +137,8 @@ class OptimizeSettings:
             raise bad("window", "[1, inf) generations (an integer)")
         if not _is_real(self.timestep) or not 0 < self.timestep <= 0.01:
             raise bad("timestep", "(0, 0.01] s")
+        if self.late_from is not None and (not _is_real(self.late_from) or not 0 < self.late_from <= 600):
+            raise bad("late_from", "(0, 600] s (below the simulated time) or None")
         return self
 
     @property
@@ -189,12 +192,14 @@ def fingerprint(preset: Preset, settings: OptimizeSettings) -> dict:
         "duration": None if settings.duration is None else float(settings.duration),
         "timestep": float(settings.timestep),
         "objective": {k: float(v) for k, v in obj.to_dict().items()},
+        # only when set, so checkpoints written before the field existed still match
+        **({} if settings.late_from is None else {"late_from": float(settings.late_from)}),
     }
 
 
 _FP_WORDS = {"preset": "preset name", "params": "preset parameters (starting mean)",
              "init": "preset initial state", "objective": "objective", "timestep": "timestep (s)",
-             "duration": "duration (s)"}
+             "duration": "duration (s)", "late_from": "late_from (s)"}
 
 
 def _cma_identity(settings: OptimizeSettings) -> dict:
@@ -205,13 +210,13 @@ def check_checkpoint(state: dict, preset: Preset, settings: OptimizeSettings, pa
     """CheckpointError naming the first difference between `state` and this preset/settings.
 
     Must match: preset name, params, initial state, objective (t_max = duration), timestep, duration,
-    seed, sigma, popsize, and the MuJoCo build it was written under. May differ: generations, wall_time,
+    late_from, seed, sigma, popsize, and the MuJoCo build it was written under. May differ: generations, wall_time,
     min_progress, window, workers, scheduler."""
     fp = fingerprint(preset, settings)
-    for k, v in fp.items():
-        if state["fingerprint"].get(k) != v:
-            raise CheckpointError(f"{path}: checkpoint does not match this run: {_FP_WORDS[k]} differs "
-                                  f"(checkpoint {state['fingerprint'].get(k)!r}, this run {v!r})")
+    for k in [*fp, *(k for k in state["fingerprint"] if k not in fp)]:
+        if state["fingerprint"].get(k) != fp.get(k):
+            raise CheckpointError(f"{path}: checkpoint does not match this run: {_FP_WORDS.get(k, k)} differs "
+                                  f"(checkpoint {state['fingerprint'].get(k)!r}, this run {fp.get(k)!r})")
     built = state.get("versions", {}).get("mujoco")  # absent in checkpoints older than this check
     if built is not None and built != mujoco.__version__:
         raise CheckpointError(f"{path}: checkpoint was written under MuJoCo {built}, this is MuJoCo "
@@ -331,8 +336,8 @@ def _append_log(path, row) -> None:
 def _concat(evs: list) -> "_evaluate.Evaluation":
     if len(evs) == 1:
         return evs[0]
-    return _evaluate.Evaluation(*[np.concatenate([getattr(e, f.name) for e in evs])
-                                  for f in dataclasses.fields(_evaluate.Evaluation)])
+    cat = lambda name: None if any(getattr(e, name) is None for e in evs) else np.concatenate([getattr(e, name) for e in evs])
+    return _evaluate.Evaluation(*[cat(f.name) for f in dataclasses.fields(_evaluate.Evaluation)])
 
 
 class _LocalBackend:
@@ -345,20 +350,21 @@ class _LocalBackend:
     def __call__(self, P: np.ndarray):
         s = self.settings
         return _evaluate.evaluate_batch(P, self.preset, duration=s.duration, timestep=s.timestep,
-                                        nthread=self.nthread)
+                                        nthread=self.nthread, late_from=s.late_from)
 
     def close(self) -> None:
         pass
 
 
-def _remote_evaluate(P, preset, duration, timestep):
+def _remote_evaluate(P, preset, duration, timestep, late_from=None):
     """Run on a Dask worker: evaluate_batch of one chunk on the worker's own thread count."""
     try:
         from distributed import get_worker
         nthread = int(get_worker().state.nthreads)
     except Exception:
         nthread = 1
-    return _evaluate.evaluate_batch(P, preset, duration=duration, timestep=timestep, nthread=nthread)
+    return _evaluate.evaluate_batch(P, preset, duration=duration, timestep=timestep, nthread=nthread,
+                                    late_from=late_from)
 
 
 def _retryable():
@@ -401,7 +407,8 @@ class _DaskBackend:
 
     def _submit(self, P):
         s = self.settings
-        return self.client.submit(self.fn, P, self.preset, s.duration, s.timestep, pure=False)
+        late = () if s.late_from is None else (s.late_from,)
+        return self.client.submit(self.fn, P, self.preset, s.duration, s.timestep, *late, pure=False)
 
     def __call__(self, P: np.ndarray):
         parts = [np.ascontiguousarray(P[sl]) for sl in self.chunks(len(P))]

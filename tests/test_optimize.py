@@ -250,6 +250,19 @@ def test_dask_equals_local(walk, reference, cluster):
     assert same(r, reference)
 
 
+def test_dask_measures_late_distance_like_local(walk, cluster):
+    """late_from reaches the Dask workers: the score sees the same COM travel as on local threads."""
+    seen = {}
+
+    def run(key, **kw):
+        seen[key] = []
+        optimize(walk, OptimizeSettings(generations=1, late_from=0.2, **REF, **kw),
+                 score=lambda P, ev: (seen[key].append(np.array(ev.late_distance)), ev.cost)[1])
+    run("local")
+    run("dask", scheduler=cluster.scheduler_address)
+    assert np.all(seen["local"][0] != 0) and np.array_equal(seen["dask"][0], seen["local"][0])
+
+
 def flaky_evaluate(P, preset, duration, timestep, marker_dir=None):
     """Dask task that loses its 'worker' (CommClosedError) on the first try of every chunk."""
     from distributed.comm.core import CommClosedError
@@ -562,6 +575,79 @@ def test_speed_shaped_score_prefers_survival_at_speed(walk, staged_search):
     assert shaped[1] < shaped[0]
     np.testing.assert_allclose(shaped, 100 * (4 * np.abs(1 - d / np.maximum(t, 2) / 1.2) + 1 - t / 10))
     assert staged_search.speed_shaped(obj, 1.0) is None
+
+
+def test_late_distance_is_the_com_travel_that_gait_analysis_measures():
+    """evaluate_batch(late_from=T0): the whole-body COM's x travel from T0 to the end, equal to the recorded
+    trajectory's (what gait.analyze's velocity is made of); 0 for a candidate that fell before T0; the
+    objective's J is unchanged by the extra measurement; a T0 outside (0, t_max) is refused by name."""
+    from reflexcore.simulator import simulate
+    w = load_preset("walk_fwd")
+    P = np.stack([w.params, pathway.LOWER])  # the lower bounds fall at 0.39 s
+    ev = evaluate.evaluate_batch(P, w, duration=3.0, late_from=1.0, nthread=2)
+    plain = evaluate.evaluate_batch(P, w, duration=3.0, nthread=2)
+    r = simulate(w.params, w.qpos_si(), w.qvel_si(), 3.0)
+    assert r.time[100] == pytest.approx(1.0) and ev.t_sim[0] == 3.0 and ev.t_sim[1] < 1.0
+    assert ev.late_distance[0] == pytest.approx(r.com[-1, 0] - r.com[100, 0], abs=1e-9)
+    assert 1.5 < ev.late_distance[0] < ev.distance[0] and ev.late_distance[1] == 0.0
+    np.testing.assert_array_equal(ev.cost, plain.cost)
+    assert plain.late_distance is None
+    with pytest.raises(ValueError, match=r"late_from = 3.0 out of range \(0, t_max = 3\) s"):
+        evaluate.evaluate_batch(P, w, duration=3.0, late_from=3.0)
+
+
+def test_late_from_is_part_of_the_checkpoint_fingerprint(walk, reference, tmp_path):
+    """A checkpoint written without late_from (all before the field existed) resumes only without it,
+    and one written with it only with the same value: the scores of the two runs differ."""
+    ck = reference_ckpt(reference, tmp_path)
+    with pytest.raises(CheckpointError, match=r"late_from \(s\) differs \(checkpoint None, this run 0.2\)"):
+        optimize(walk, OptimizeSettings(generations=N_REF, late_from=0.2, **REF), checkpoint=ck, resume=True)
+    late = tmp_path / "late.ckpt"
+    optimize(walk, OptimizeSettings(generations=1, late_from=0.2, **REF), checkpoint=late)
+    with pytest.raises(CheckpointError, match=r"late_from \(s\) differs \(checkpoint 0.2, this run None\)"):
+        optimize(walk, OptimizeSettings(generations=2, **REF), checkpoint=late, resume=True)
+    assert optimize(walk, OptimizeSettings(generations=2, late_from=0.2, **REF), checkpoint=late,
+                    resume=True).generations == 2
+
+
+def test_speed_shaped_late_speed_ranks_by_the_limit_cycle_speed(walk, staged_search):
+    """speed_shaped(late_from=T0): a candidate lasting > T0 + 2 s is ranked by its COM speed over [T0, end]
+    (ev.late_distance / (t_sim - T0)), not by d / t_max with its start-up transient; one that falls
+    sooner keeps the objective's v_mean. A slow start with a faster cycle then wins."""
+    from reflexcore.objective import cost_terms
+    obj = walk.objective.__class__(w_vel=100, v_tgt=3.0, sv=0, w_act=0, t_max=30)
+    d, t = np.array([2.95 * 30, 2.90 * 30, 3.0 * 11]), np.array([30.0, 30.0, 11.0])
+    late = np.array([2.95 * 20, 2.99 * 20, 3.0 * 1])  # candidate 1: slower start, faster cycle
+    j, jv, ja = cost_terms(d, t, np.zeros(3), obj)
+    ev = evaluate.Evaluation(j, jv, ja, d, t, np.zeros(3), np.zeros(3, int), late)
+    plain = staged_search.speed_shaped(obj, 6.0)(None, ev)
+    shaped = staged_search.speed_shaped(obj, 6.0, late_from=10.0)(None, ev)
+    assert plain[0] < plain[1] and shaped[1] < shaped[0]
+    np.testing.assert_allclose(shaped[:2], 100 * 6 * np.abs(1 - late[:2] / 20 / 3.0))
+    np.testing.assert_allclose(shaped[2], plain[2])  # fell within T0 + 2 s: v_mean as before
+    assert staged_search.speed_shaped(obj, 1.0, late_from=10.0) is not None
+
+
+def test_staged_search_refuses_a_late_speed_too_close_to_a_stage_end(capsys, staged_search):
+    """--late-speed must leave more than 2 s of the shortest stage to measure."""
+    with pytest.raises(SystemExit) as e:
+        staged_search.main(["run", "out.toml", "--stages", "10,30", "--late-speed", "8.5"])
+    assert e.value.code == 2 and "--late-speed = 8.5 must be in (0, 8) s" in capsys.readouterr().err
+
+
+def test_stride_criterion_tests_the_velocity_that_simulate_reports(staged_search):
+    """good_enough(stride=True) passes on gait.analyze's velocity over whole strides (the gait rows'),
+    not on d / t_max: the shipped run's 30 s d / t_max is below its stride velocity."""
+    import dataclasses
+    shipped = load_preset("run")
+    run = dataclasses.replace(shipped, objective=dataclasses.replace(shipped.objective, sv=0, v_tgt=3.0))
+    ok_d, t_d, v_d, _ = staged_search.good_enough(run, run.params, 30.0, 0.99)
+    ok_s, t_s, v_s, _ = staged_search.good_enough(run, run.params, 30.0, 0.99, stride=True)
+    assert t_d == t_s == 30.0 and v_d < 0.99 * 3.0 <= v_s and not ok_d and ok_s
+    from reflexcore.simulator import simulate
+    from reflexcore import gait
+    r = simulate(run.params, run.qpos_si(), run.qvel_si(), 30.0)
+    assert v_s == gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell).mean_velocity
 
 
 def test_first_candidate_is_the_starting_mean(walk, monkeypatch):

@@ -21,6 +21,11 @@ and falls beats one that survives standing, so their lengthening stages can use 
 objective instead (--early-v-tgt), which rewards survival at speed. Their criterion is then a
 fraction of that v_tgt (--speed-fraction 0.5 with --early-v-tgt 3 asks for 1.5 m/s).
 
+--late-speed T0 measures the speed of those stages from T0 (s) on: the whole-body COM's travel over
+[T0, end], which is what `reflexgait simulate`'s velocity (over whole strides after the first third)
+measures, rather than d / t_max with its start-up transient (the run: 2.998 against 2.934 m/s).
+--stride-criterion makes the criterion that velocity itself (gait analysis of a recorded run).
+
 Usage: python tools/staged_search.py PRESET OUT.toml [--seed S] [--workers N] [--hours H] [--workdir D]
 """
 from __future__ import annotations
@@ -37,37 +42,50 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from reflexcore import pathway, stability
+from reflexcore import gait, pathway, stability
 from reflexcore.evaluate import evaluate_batch
 from reflexcore.names import COORDS
 from reflexcore.objective import PENALTY
 from reflexcore.optimize import OptimizeSettings, load_checkpoint, optimize
 from reflexcore.preset import load_preset, save_preset
-from reflexcore.simulator import BatchSimulator
+from reflexcore.simulator import BatchSimulator, simulate
 
 
-def good_enough(preset, params, t_max: float, fraction: float) -> tuple[bool, float, float, float]:
+def good_enough(preset, params, t_max: float, fraction: float, stride: bool = False) -> tuple[bool, float, float, float]:
     """(passes, t_sim, velocity, J) of params under the stage objective: survives t_max at speed
-    (>= fraction of the target speed for sv = 0, >= fraction m/s in the right direction for sv = +-1)."""
+    (>= fraction of the target speed for sv = 0, >= fraction m/s in the right direction for sv = +-1).
+    The speed is d / t_max, or with `stride` gait.analyze's mean velocity over whole strides (what
+    `reflexgait simulate` reports and the gait rows test)."""
     ev = evaluate_batch(params[None, :], preset, nthread=1)
     t_sim, v = float(ev.t_sim[0]), float(ev.distance[0]) / t_max
+    if stride:
+        r = simulate(params, preset.qpos_si(), preset.qvel_si(), t_max)
+        v = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell).mean_velocity
+        v = v if np.isfinite(v) else 0.0
     obj = preset.objective
     sign, need = (np.sign(obj.v_tgt), fraction * abs(obj.v_tgt)) if obj.sv == 0 else (obj.sv, fraction)
     return bool(t_sim >= t_max - 1e-6 and sign * v >= need), t_sim, v, float(ev.cost[0])
 
 
-def speed_shaped(obj, weight: float):
+def speed_shaped(obj, weight: float, late_from: float | None = None):
     """A score(P, evaluation) for optimize(): the sv = 0 cost with its speed term weighted by `weight`.
+    With late_from (s) the speed is the COM's over [late_from, end] (ev.late_distance) for a candidate
+    that lasts > late_from + 2 s, the objective's v_mean otherwise.
 
     The paper's J_vel = |1 - v_mean/v_tgt| + (1 - t_sim/t_max) ranks a slow survivor (0.36 m/s) above a
     walker at the target speed that falls in the first quarter of t_max; weight K > 1 reverses that, so stages lengthen survival at
     speed. Non-finite outcomes keep the objective's PENALTY. None when it would change nothing."""
-    if obj.sv != 0 or weight == 1.0:
+    if obj.sv != 0 or (weight == 1.0 and late_from is None):
         return None
 
     def score(P, ev):
-        survival = 1.0 - np.asarray(ev.t_sim, float) / obj.t_max
+        t_sim = np.asarray(ev.t_sim, float)
+        survival = 1.0 - t_sim / obj.t_max
         speed = np.asarray(ev.j_vel, float) - survival
+        if late_from is not None:
+            late = t_sim > late_from + 2.0
+            v = np.asarray(ev.late_distance, float) / np.where(late, t_sim - late_from, 1.0)
+            speed = np.where(late, np.abs(1.0 - v / obj.v_tgt), speed)
         j = obj.w_vel * (weight * speed + survival)
         return np.where(np.isfinite(j) & (np.asarray(ev.cost) < PENALTY), j, ev.cost)
     return score
@@ -154,7 +172,7 @@ def abandoned_attempts(work: Path, history: list[dict]) -> list[dict]:
 def stage_score(stage_preset, a, k):
     """The score of a lengthening stage: speed-weighted, averaged over perturbed variants and plus the
     stability terms if asked."""
-    base = speed_shaped(stage_preset.objective, a.speed_weight)
+    base = speed_shaped(stage_preset.objective, a.speed_weight, a.late_speed)
     if a.robust_variants <= 0 and a.stability_weight <= 0:
         return base
     if base is None:
@@ -220,6 +238,12 @@ def main(argv=None) -> int:
                          "(sv = 0, this v_tgt), which rewards survival; the final stage uses the preset's objective")
     ap.add_argument("--stability-probes", type=int, default=1,
                     help="with --stability-weight: probe directions per candidate; the worst counts")
+    ap.add_argument("--late-speed", type=float, default=None, metavar="T0",
+                    help="sv = 0 lengthening stages rank by the COM's speed from T0 s on (the limit cycle's, what "
+                         "`reflexgait simulate` reports) instead of d / max(t_sim, 2) (see speed_shaped())")
+    ap.add_argument("--stride-criterion", action="store_true",
+                    help="stage criteria test the velocity over whole strides (gait analysis, as `reflexgait simulate`) "
+                         "instead of d / t_max")
     a = ap.parse_args(argv)
     for name in ("stability_weight", "periodicity_weight", "stability_horizon", "robust_noise", "robust_state_noise"):
         if getattr(a, name) < 0:
@@ -230,6 +254,11 @@ def main(argv=None) -> int:
         ap.error(f"--stability-probes = {a.stability_probes} must be >= 1")
     if a.robust_variants == 0 and a.robust_state_noise > 0:
         ap.error("--robust-state-noise needs --robust-variants > 0")
+    if a.late_speed is not None:
+        shortest = min(float(x) for x in a.stages.split(","))
+        if not 0 < a.late_speed < shortest - 2.0:
+            ap.error(f"--late-speed = {a.late_speed} must be in (0, {shortest - 2.0:g}) s: more than 2 s before "
+                     f"the shortest stage's t_max ({shortest:g} s)")
     start = load_preset(a.preset)
     out = Path(a.out)
     work = Path(a.workdir or out.parent / f"search-{start.name}-s{a.seed}")
@@ -255,7 +284,7 @@ def main(argv=None) -> int:
             settings = OptimizeSettings(generations=a.final_generations if effort else a.stage_generations,
                                         seed=a.seed + 100 * attempt + k, sigma=a.sigma if k + attempt == 0 else a.restart_sigma,
                                         popsize=a.popsize, workers=a.workers, wall_time=max(1.0, t_end - time.time()),
-                                        window=a.window)
+                                        window=a.window, late_from=None if effort else a.late_speed)
             stop = threading.Event()
             reached = {}
             checked = {}  # the criterion depends only on the best so far: simulate each new best once
@@ -272,7 +301,8 @@ def main(argv=None) -> int:
                     stop.set()
                     return
                 if checked.get("best") != ev["best"]:
-                    checked.update(best=ev["best"], result=good_enough(_p, np.asarray(ev["best_params"]), _t, a.speed_fraction))
+                    checked.update(best=ev["best"], result=good_enough(_p, np.asarray(ev["best_params"]), _t, a.speed_fraction,
+                                                                       a.stride_criterion))
                 elif ev["generation"] % 5:
                     return
                 ok, t_sim, v, _ = checked["result"]
@@ -294,12 +324,13 @@ def main(argv=None) -> int:
                       f"{best_earlier['best_cost']:.3f}; keeping that one", flush=True)
             else:
                 params, best_j = res.best_params, res.best_cost
-            ok, t_sim, v, _ = good_enough(stage_preset, params, t_max, a.speed_fraction)
+            ok, t_sim, v, _ = good_enough(stage_preset, params, t_max, a.speed_fraction, a.stride_criterion)
             if effort and not ok:  # the full objective may prefer an early fall (no effort counted)
                 print(f"stage {k} (full objective): its best falls or is slow (t_sim {t_sim:.2f} s, v {v:.2f} m/s); "
                       f"keeping the effort-free survivor", flush=True)
                 params = np.asarray(done[-1]["params"], float)
-                ok, t_sim, v, best_j = good_enough(stage_preset, params, t_max, a.speed_fraction)  # J: full objective
+                ok, t_sim, v, best_j = good_enough(stage_preset, params, t_max, a.speed_fraction,
+                                                   a.stride_criterion)  # J: full objective
             record = {"stage": k, "attempt": attempt, "t_max": t_max, "effort": effort, "seed": settings.seed,
                       "J": best_j, "speed_weight": 1.0 if effort or obj.sv != 0 else a.speed_weight,
                       "generations": res.generations, "evaluations": res.evaluations,
