@@ -74,7 +74,7 @@ ROWS = {
     "hop_bkw": (lambda v: v <= -1.0, "hop"),
     "run": (lambda v: v >= 3.0, "run"),
 }
-REACHED = {"walk_fwd", "walk_bkw"}  # presets that meet their row today (README, 'Gait presets')
+REACHED = {"walk_fwd", "walk_bkw", "run"}  # presets that meet their row today (README, 'Gait presets')
 
 
 @pytest.fixture(scope="module")
@@ -117,11 +117,11 @@ def test_walk_fwd_robust_walks_and_outlasts_walk_fwd_under_perturbations():
     assert alive["walk_fwd_robust"] > alive["walk_fwd"], alive
 
 
-def test_the_run_runs_30_s_in_run_class_though_short_of_its_row(thirty_seconds):
-    """README ('Gait presets'): the shipped run does not fall in 30 s, is classed a run (flight phases,
-    alternating feet) and goes 2.998 m/s over its strides (2.97 m/s one set earlier),
-    just slower than its row's 3.0 m/s (so its row above stays a strict xfail)."""
+def test_the_run_runs_with_flight_and_the_papers_stride(thirty_seconds):
+    """README ('Gait presets'): the run (its row is tested above) has flight phases and no double
+    support, alternates its feet, and its strides are near the paper's Table 1 run (1.94 m in 0.57 s):
+    measured 1.87 m in 0.62 s, 29 % flight."""
     s = thirty_seconds["run"]
-    assert not s["fell"] and s["gait"] == "run" and s["flight"] > 0.1, s
-    assert s["double_support"] < 0.005, s["double_support"]  # README: none
-    assert 2.99 < s["velocity"] < 3.0, s["velocity"]
+    assert s["flight"] > 0.2 and s["double_support"] < 0.005, s  # README: 29 %, none
+    assert abs(s["phase_lr"] - 0.5) < 0.05, s["phase_lr"]
+    assert 1.75 < s["stride_length"] < 2.05 and 0.55 < s["stride_duration"] < 0.68, s

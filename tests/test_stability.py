@@ -225,12 +225,12 @@ def test_parameter_neighbourhood_at_zero_sigma_repeats_the_centre_and_is_seeded(
 def test_the_hops_neighbours_all_fall_early_and_the_runs_do_not():
     """README (hop provenance): 48 neighbours at sigma 0.002 (seed 1). hop_bkw's all fall by 5.6 s
     (measured max 5.57 s) although it survives 8.36 s itself: a lucky trajectory, which is why its
-    lengthening stages stall. 18 of run's 48 run the full 30 s, and 41 outlast hop_bkw's longest (median 14.82 s)."""
+    lengthening stages stall. 20 of run's 48 run the full 30 s, and 47 outlast hop_bkw's longest (median 17.66 s)."""
     hop, run = load_preset("hop_bkw"), load_preset("run")
     h = stability.parameter_neighbourhood(hop, hop.params, 0.002, t_end=10.0, nthread=2)
     r = stability.parameter_neighbourhood(run, run.params, 0.002, t_end=30.0, nthread=2)
     assert h[-1] < 6.5 and np.median(h) < 4.5, h
-    assert np.sum(r >= 30.0 - 1e-6) >= 12 and np.sum(r >= h[-1]) >= 30, (r, h)
+    assert np.sum(r >= 30.0 - 1e-6) >= 14 and np.sum(r >= h[-1]) >= 36, (r, h)
 
 
 def test_the_hop_cycles_grow_too_fast_to_last_30_s():
