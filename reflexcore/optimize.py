@@ -109,7 +109,7 @@ class OptimizeSettings:
     min_progress: float = 1e-5          # stop rule threshold (mean relative improvement per generation)
     window: int = 500                   # stop rule window (generations)
     timestep: float = DEFAULT_TIMESTEP  # simulation time step
-    late_from: float | None = None      # also measure d from this time on (Evaluation.late_distance), for scores
+    late_from: float | None = None      # also measure the COM's travel from this time on (Evaluation.late_distance)
 
     def validate(self) -> "OptimizeSettings":
         """Raise ValueError naming the first bad field and its allowed range; return self."""

@@ -628,11 +628,32 @@ def test_speed_shaped_late_speed_ranks_by_the_limit_cycle_speed(walk, staged_sea
     assert staged_search.speed_shaped(obj, 1.0, late_from=10.0) is not None
 
 
-def test_staged_search_refuses_a_late_speed_too_close_to_a_stage_end(capsys, staged_search):
-    """--late-speed must leave more than 2 s of the shortest stage to measure."""
-    with pytest.raises(SystemExit) as e:
-        staged_search.main(["run", "out.toml", "--stages", "10,30", "--late-speed", "8.5"])
-    assert e.value.code == 2 and "--late-speed = 8.5 must be in (0, 8) s" in capsys.readouterr().err
+def test_staged_search_refuses_a_late_speed_it_could_not_use(capsys, staged_search):
+    """--late-speed must leave more than 2 s of the shortest stage to measure, and needs target-speed
+    stages (a speed objective such as the run's ranks by d / t_max unless --early-v-tgt is given)."""
+    for argv, says in ((["--stages", "10,30", "--late-speed", "8.5", "--early-v-tgt", "3"],
+                        "--late-speed = 8.5 must be in (0, 8) s"),
+                       (["--stages", "30", "--late-speed", "10"], "--late-speed needs target-speed stages: run's")):
+        with pytest.raises(SystemExit) as e:
+            staged_search.main(["run", "out.toml", *argv])
+        assert e.value.code == 2 and says in capsys.readouterr().err
+
+
+def test_robust_variants_measure_the_late_speed_too(walk, staged_search):
+    """robust(late_from=T0) hands every perturbed variant's late COM travel to a late-speed score: the
+    mean equals the score of each variant evaluated on its own with late_from."""
+    import dataclasses
+    w = load_preset("walk_fwd")  # walks the 3 s, so its late speed counts (t_sim > late_from + 2 s)
+    short = dataclasses.replace(w, objective=dataclasses.replace(w.objective, t_max=3.0, w_act=0.0))
+    base = staged_search.speed_shaped(short.objective, 4.0, late_from=0.5)
+    P = w.params[None]
+    ev = evaluate.evaluate_batch(P, short, nthread=1, late_from=0.5)
+    assert ev.t_sim[0] == 3.0 and base(P, ev)[0] != staged_search.speed_shaped(short.objective, 4.0)(P, ev)[0]
+    got = staged_search.robust(short, base, 2, 0.01, seed=4, nthread=1, late_from=0.5)(P, ev)
+    E = np.random.RandomState(4).randn(2, 71)
+    each = [base(Pj, evaluate.evaluate_batch(Pj, short, nthread=1, late_from=0.5))
+            for Pj in (pathway.clip_vector(P + 0.01 * e) for e in E)]
+    np.testing.assert_allclose(got, (base(P, ev) + sum(each)) / 3)
 
 
 def test_stride_criterion_tests_the_velocity_that_simulate_reports(staged_search):

@@ -92,12 +92,13 @@ def speed_shaped(obj, weight: float, late_from: float | None = None):
 
 
 def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, aggregate: str = "mean",
-           state_noise: float = 0.0):
+           state_noise: float = 0.0, late_from: float | None = None):
     """A score(P, ev) combining (mean, or max = worst) base_score over the candidate and n fixed perturbations of it,
     P + noise * E_j clipped to the bounds (E_j standard normal, drawn once from `seed`), so a
     knife-edge gait that falls after a 0.001 change of one gain ranks below a robust one. With
     state_noise > 0 each variant also starts from initial velocities + state_noise * D_j (m/s and
-    rad/s, D_j standard normal): a gait must then have a basin of attraction, not one trajectory."""
+    rad/s, D_j standard normal): a gait must then have a basin of attraction, not one trajectory.
+    late_from: measure the variants' late COM travel too (for a base_score that uses it)."""
     rng = np.random.RandomState(seed)
     E = rng.randn(n, pathway.N_PARAMS)
     D = rng.randn(n, len(COORDS)) * state_noise
@@ -107,7 +108,7 @@ def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, ag
         scores = [base_score(P, ev)]
         for e, vp in zip(E, variants):
             Pj = pathway.clip_vector(P + noise * e)
-            scores.append(base_score(Pj, evaluate_batch(Pj, vp, nthread=nthread)))
+            scores.append(base_score(Pj, evaluate_batch(Pj, vp, nthread=nthread, late_from=late_from)))
         return np.max(scores, axis=0) if aggregate == "max" else np.mean(scores, axis=0)
     return score
 
@@ -179,7 +180,8 @@ def stage_score(stage_preset, a, k):
         base = lambda P, ev: np.asarray(ev.cost, float)
     if a.robust_variants > 0:
         base = robust(stage_preset, base, a.robust_variants, a.robust_noise, seed=1000 + a.seed + k,
-                      nthread=a.workers or 1, aggregate=a.robust_aggregate, state_noise=a.robust_state_noise)
+                      nthread=a.workers or 1, aggregate=a.robust_aggregate, state_noise=a.robust_state_noise,
+                      late_from=a.late_speed)
     if a.stability_weight > 0:
         base = stability_shaped(stage_preset, base, a.stability_weight, nthread=a.workers or 1,
                                 horizon=max(a.stability_horizon, stage_preset.objective.t_max),
@@ -260,6 +262,9 @@ def main(argv=None) -> int:
             ap.error(f"--late-speed = {a.late_speed} must be in (0, {shortest - 2.0:g}) s: more than 2 s before "
                      f"the shortest stage's t_max ({shortest:g} s)")
     start = load_preset(a.preset)
+    if a.late_speed is not None and start.objective.sv != 0 and a.early_v_tgt is None:
+        ap.error(f"--late-speed needs target-speed stages: {start.name}'s objective maximises speed (sv = "
+                 f"{start.objective.sv:+d}), so give --early-v-tgt")
     out = Path(a.out)
     work = Path(a.workdir or out.parent / f"search-{start.name}-s{a.seed}")
     work.mkdir(parents=True, exist_ok=True)
