@@ -45,7 +45,7 @@ import numpy as np
 from reflexcore import gait, pathway, stability
 from reflexcore.evaluate import evaluate_batch
 from reflexcore.names import COORDS
-from reflexcore.objective import PENALTY
+from reflexcore.objective import PENALTY, cost_terms
 from reflexcore.optimize import OptimizeSettings, load_checkpoint, optimize
 from reflexcore.preset import load_preset, save_preset
 from reflexcore.simulator import BatchSimulator, simulate
@@ -56,15 +56,17 @@ def good_enough(preset, params, t_max: float, fraction: float, stride: bool = Fa
     (>= fraction of the target speed for sv = 0, >= fraction m/s in the right direction for sv = +-1).
     The speed is d / t_max, or with `stride` gait.analyze's mean velocity over whole strides (what
     `reflexgait simulate` reports and the gait rows test)."""
-    ev = evaluate_batch(params[None, :], preset, nthread=1)
-    t_sim, v = float(ev.t_sim[0]), float(ev.distance[0]) / t_max
-    if stride:
+    obj = preset.objective
+    if stride:  # one recorded run gives both the outcome and the strides
         r = simulate(params, preset.qpos_si(), preset.qvel_si(), t_max)
+        t_sim, j = float(r.t_sim), float(cost_terms(r.distance, r.t_sim, r.effort, obj)[0])
         v = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell).mean_velocity
         v = v if np.isfinite(v) else 0.0
-    obj = preset.objective
+    else:
+        ev = evaluate_batch(params[None, :], preset, nthread=1)
+        t_sim, v, j = float(ev.t_sim[0]), float(ev.distance[0]) / t_max, float(ev.cost[0])
     sign, need = (np.sign(obj.v_tgt), fraction * abs(obj.v_tgt)) if obj.sv == 0 else (obj.sv, fraction)
-    return bool(t_sim >= t_max - 1e-6 and sign * v >= need), t_sim, v, float(ev.cost[0])
+    return bool(t_sim >= t_max - 1e-6 and sign * v >= need), t_sim, v, j
 
 
 def speed_shaped(obj, weight: float, late_from: float | None = None):
@@ -256,8 +258,9 @@ def main(argv=None) -> int:
         ap.error(f"--stability-probes = {a.stability_probes} must be >= 1")
     if a.robust_variants == 0 and a.robust_state_noise > 0:
         ap.error("--robust-state-noise needs --robust-variants > 0")
+    stages = [float(x) for x in a.stages.split(",")]
     if a.late_speed is not None:
-        shortest = min(float(x) for x in a.stages.split(","))
+        shortest = min(stages)
         if not 0 < a.late_speed < shortest - 2.0:
             ap.error(f"--late-speed = {a.late_speed} must be in (0, {shortest - 2.0:g}) s: more than 2 s before "
                      f"the shortest stage's t_max ({shortest:g} s)")
@@ -271,7 +274,6 @@ def main(argv=None) -> int:
     status_file = work / "stages.json"
     done = json.loads(status_file.read_text()) if status_file.exists() else []
     t_end = time.time() + a.hours * 3600
-    stages = [float(x) for x in a.stages.split(",")]
     plan = [(t, False) for t in stages] + [(stages[-1], True)]
     params = np.array(done[-1]["params"]) if done else start.params.copy()
     for k, (t_max, effort) in enumerate(plan):
