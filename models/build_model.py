@@ -15,8 +15,8 @@ HERE = Path(__file__).resolve().parent
 OSIM = HERE / "source" / "H0918v3.osim"
 OUT = HERE / "h0918v3.xml"
 
-# Contact approximation of Hunt-Crossley (k = 5e6 OpenSim units, dissipation 1, mu 0.9/0.6):
-# measured mapping (FEASIBILITY.md): ~6 mm standing penetration, drop peak within 10% of HC.
+# MuJoCo's soft-contact stand-in for Hunt-Crossley (k = 5e6, dissipation 1, mu 0.9), the 'mujoco'
+# contact of reflexcore.physics; the 'hunt_crossley' contact reads the .osim constants instead.
 CONTACT_SOLREF = "0.03 1"
 CONTACT_SOLIMP = "0.3 0.95 0.02 0.5 2"
 FRICTION = 0.9
@@ -85,10 +85,28 @@ def parse(root: ET.Element):
     spheres = []
     for s in model.find("ContactGeometrySet/objects").findall("ContactSphere"):
         spheres.append((s.get("name"), s.findtext("body_name"), vec(s.findtext("location")), float(s.findtext("radius"))))
-    return bodies, muscles, spheres
+    hc = model.find("ForceSet/objects").findall("HuntCrossleyForce")
+    fields = ("stiffness", "dissipation", "static_friction", "dynamic_friction", "viscous_friction")
+    sets = []
+    for f in hc:
+        cp = f.find("HuntCrossleyForce__ContactParametersSet/objects/HuntCrossleyForce__ContactParameters")
+        sets.append({t: float(cp.findtext(t)) for t in fields} | {"transition_velocity": float(f.findtext("transition_velocity"))})
+    if len(sets) != 2 or sets[0] != sets[1]:
+        raise ValueError("expected two HuntCrossleyForce elements (foot_r, foot_l) with equal parameters")
+    contact = sets[0]
+    return bodies, muscles, spheres, contact
 
 
-def build(bodies, muscles, spheres) -> str:
+def hunt_crossley_numeric(contact: dict) -> str:
+    """The `contact:hunt_crossley` numeric: combined stiffness k = s / 2^1.5 (OpenSim: each material's
+    s^(2/3) weighted by 1/2 for two equal materials), dissipation, mu_s, mu_d, mu_v, v_t (reflexcore.contact)."""
+    k = contact["stiffness"] / 2 ** 1.5
+    vals = (k, contact["dissipation"], contact["static_friction"], contact["dynamic_friction"],
+            contact["viscous_friction"], contact["transition_velocity"])
+    return " ".join(f"{v:.10g}" for v in vals)
+
+
+def build(bodies, muscles, spheres, contact) -> str:
     children: dict[str, list[str]] = {}
     for n, b in bodies.items():
         children.setdefault(b["parent"], []).append(n)
@@ -158,9 +176,7 @@ def build(bodies, muscles, spheres) -> str:
         "<!-- Muscles: motor actuators on spatial tendons; reflexcore.muscle computes their force (ctrl = -tendon force, N). -->",
         '<mujoco model="H0918v3">',
         '  <compiler angle="degree" autolimits="true"/>',
-        '  <option timestep="0.001" gravity="0 0 -9.80665" integrator="Euler" cone="pyramidal">',
-        '    <flag energy="enable"/>',
-        "  </option>",
+        '  <option timestep="0.001" gravity="0 0 -9.80665" integrator="Euler" cone="pyramidal"/>',
         "  <size memory=\"2M\"/>",
         "  <default>",
         '    <geom contype="0" conaffinity="0"/>',
@@ -199,6 +215,7 @@ def build(bodies, muscles, spheres) -> str:
     out.append('    <text name="source" data="SCONE H0918v3.osim (tgeijten/scone-core 6a315db7, Apache-2.0)"/>')
     for mu in muscles:
         out.append(f'    <numeric name="muscle:{mu["name"]}" data="{mu["fmax"]:.10g} {mu["lopt"]:.10g} {mu["lslack"]:.10g} {mu["alpha"]:.10g}"/>')
+    out.append(f'    <numeric name="contact:hunt_crossley" data="{hunt_crossley_numeric(contact)}"/>')
     out.append("  </custom>")
     out.append("  <keyframe>")
     out.append('    <key name="stand" qpos="0 0.94 0  0 0 0  0 0 0"/>')
@@ -208,8 +225,7 @@ def build(bodies, muscles, spheres) -> str:
 
 
 def main(argv=None) -> int:
-    bodies, muscles, spheres = parse(load_osim(OSIM))
-    OUT.write_text(build(bodies, muscles, spheres))
+    OUT.write_text(build(*parse(load_osim(OSIM))))
     print(f"wrote {OUT}")
     return 0
 

@@ -3,9 +3,7 @@
 <!-- Muscles: motor actuators on spatial tendons; reflexcore.muscle computes their force (ctrl = -tendon force, N). -->
 <mujoco model="H0918v3">
   <compiler angle="degree" autolimits="true"/>
-  <option timestep="0.001" gravity="0 0 -9.80665" integrator="Euler" cone="pyramidal">
-    <flag energy="enable"/>
-  </option>
+  <option timestep="0.001" gravity="0 0 -9.80665" integrator="Euler" cone="pyramidal"/>
   <size memory="2M"/>
   <default>
     <geom contype="0" conaffinity="0"/>
@@ -258,6 +256,7 @@
     <numeric name="muscle:gastroc_l" data="2241 0.051 0.384 0.1728"/>
     <numeric name="muscle:soleus_l" data="3549 0.044 0.248 0.4939"/>
     <numeric name="muscle:tib_ant_l" data="1579 0.0683 0.243 0.1676"/>
+    <numeric name="contact:hunt_crossley" data="1767766.953 1 0.9 0.6 0.6 0.15"/>
   </custom>
   <keyframe>
     <key name="stand" qpos="0 0.94 0  0 0 0  0 0 0"/>

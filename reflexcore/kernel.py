@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from numba import njit
 
-from .muscle import activation_step, fiber_step
+from .contact import implicit_forces
+from .muscle import activation_update, fiber_step
 
 # Simulation status codes.
 RUNNING, DONE, FELL, DIVERGED = 0, 1, 2, 3
@@ -20,6 +21,10 @@ REC_Q, REC_QD, REC_COM, REC_U, REC_A, REC_L, REC_F, REC_LMT, REC_GRF = 0, 9, 18,
 REC_WIDTH = 114  # coords 9, velocities 9, COM x/y, excitation, activation, L/l_opt, F/F_max, l_mt (18 each), GRF r/l x/y
 
 N_SEG = 8  # segments whose COM x enters the objective's distance (model.SEGMENTS)
+
+# Contact codes of the kernel (reflexcore.physics names).
+CONTACT_MUJOCO, CONTACT_HUNT_CROSSLEY = 0, 1
+CONTACT_CODES = {"mujoco": CONTACT_MUJOCO, "hunt_crossley": CONTACT_HUNT_CROSSLEY}
 
 # Divergence guards: a state beyond these is not a gait but a numerical blow-up.
 MAX_QVEL = 200.0   # rad/s or m/s
@@ -50,7 +55,7 @@ def excite(params, histL, histF, c_idx, kl_idx, kf_idx, tgt, src, dsteps, D, k, 
 
 @njit(cache=True)
 def limit_torques(qpos, qvel, lim_q, lim_v, lim_tab, qfrc):
-    """One-sided spring-damper torques (Nm) of the joint limits into qfrc (nv,)."""
+    """One-sided spring-damper torques (Nm) of the joint limits, added to qfrc (nv,)."""
     for j in range(lim_q.shape[0]):
         q = qpos[lim_q[j]]
         qd = qvel[lim_v[j]]
@@ -60,14 +65,15 @@ def limit_torques(qpos, qvel, lim_q, lim_v, lim_tab, qfrc):
             tau = -k * (q - hi) - b * qd
         elif q < lo:
             tau = -k * (q - lo) - b * qd
-        qfrc[lim_v[j]] = tau
+        qfrc[lim_v[j]] += tau
 
 
 @njit(cache=True, nogil=True)
 def step_kernel(first, status, kstep, t_sim, effort, times, clock,
                 lmt, com, qpos, qvel, ctrl, qfrc, xipos, sens, seg_x_end,
                 L, vel, act, force, u, mus, params, histL, histF, net, c_idx, dsteps,
-                lim_idx, lim_tab, idx, rec_every, rec_i, rec):
+                lim_idx, lim_tab, idx, rec_every, rec_i, rec,
+                modes, geom_xpos, xanchor, xaxis, Mcsr, sphere_geom, chain, dof_hinge, m_csr, ctab, cforce, work):
     """Advance muscles/controller of every running simulation by one step, one simulation after the other.
 
     Releases the GIL, so that shards of a population can run on their own threads (reflexcore.evaluate).
@@ -77,6 +83,10 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
     mus: (4, 18) fmax, lopt, lslack, width; net: (4, 31) pathway target, source, kL and kF param index;
     lim_idx: (2, n_limits) qpos and dof address; idx: root body, GRF sensor addresses r/l, the segment
     bodies, then the qpos address of each COORD. Returns the number of simulations still running.
+    modes: (contact code, activation code). Hunt-Crossley contact (reflexcore.contact.implicit_forces)
+    reads geom_xpos, xanchor, xaxis and the mass matrix Mcsr of each simulation; sphere_geom, chain and
+    dof_hinge index the spheres and their dofs, m_csr (3, ...) MuJoCo's M_rowadr, M_rownnz, M_colind
+    (padded), ctab the six constants then the radius; cforce (N, 4, 2) receives each sphere's (x, z) force.
     """
     dt, t_end, eff_t0, eff_t1, fall_h = times[0], times[1], times[2], times[3], times[4]
     fmax, lopt, lslack, width = mus[0], mus[1], mus[2], mus[3]
@@ -85,6 +95,9 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
     root, grf_adr, seg_ids, rec_ix = idx[0], idx[1:3], idx[3:3 + N_SEG], idx[3 + N_SEG:]
     nm = L.shape[1]
     D = histL.shape[1]
+    contact_mode, act_mode = modes[0], modes[1]
+    nv = qvel.shape[1]
+    radius = ctab[6]
     running = 0
     for i in range(status.shape[0]):
         if status[i] != RUNNING:
@@ -92,7 +105,7 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
         if not first:
             kstep[i] += 1
             for m in range(nm):
-                act[i, m] = activation_step(act[i, m], u[i, m], dt)
+                act[i, m] = activation_update(act[i, m], u[i, m], dt, act_mode)
                 Ln, vn, F = fiber_step(L[i, m], lmt[i, m], act[i, m], fmax[m], lopt[m], lslack[m], width[m], dt, vel[i, m])
                 L[i, m] = Ln
                 vel[i, m] = vn
@@ -123,6 +136,12 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
             for b in range(seg_ids.shape[0]):
                 seg_x_end[i, b] = xipos[i, seg_ids[b], 0]
             continue
+        # generalised forces for the next physics step: contact first (its GRF enters the record)
+        for j in range(nv):
+            qfrc[i, j] = 0.0
+        if contact_mode == CONTACT_HUNT_CROSSLEY:
+            implicit_forces(geom_xpos[i], xanchor[i], xaxis[i], qvel[i], Mcsr[i], sphere_geom, chain, dof_hinge,
+                            m_csr[0], m_csr[1], m_csr[2], radius, ctab, dt, qfrc[i], cforce[i], work)
         # sensory signals at k into the delay lines
         slot = k % D
         for m in range(nm):
@@ -155,9 +174,13 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
                     row[REC_F + m] = force[i, m] / fmax[m]
                     row[REC_LMT + m] = lmt[i, m]
                 for leg in range(2):
-                    # contact sensor (netforce, world frame) is the force on the floor: negate for the GRF
-                    row[REC_GRF + 2 * leg] = -sens[i, grf_adr[leg]]
-                    row[REC_GRF + 2 * leg + 1] = -sens[i, grf_adr[leg] + 2]
+                    if contact_mode == CONTACT_HUNT_CROSSLEY:  # spheres heel, toe of the right, then the left foot
+                        row[REC_GRF + 2 * leg] = cforce[i, 2 * leg, 0] + cforce[i, 2 * leg + 1, 0]
+                        row[REC_GRF + 2 * leg + 1] = cforce[i, 2 * leg, 1] + cforce[i, 2 * leg + 1, 1]
+                    else:
+                        # contact sensor (netforce, world frame) is the force on the floor: negate for the GRF
+                        row[REC_GRF + 2 * leg] = -sens[i, grf_adr[leg]]
+                        row[REC_GRF + 2 * leg + 1] = -sens[i, grf_adr[leg] + 2]
                 rec_i[i] = r + 1
         if t + 0.5 * dt >= t_end:
             status[i] = DONE
@@ -165,7 +188,7 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
             for b in range(seg_ids.shape[0]):
                 seg_x_end[i, b] = xipos[i, seg_ids[b], 0]
             continue
-        # actuator forces and limit torques for the next physics step
+        # actuator forces and limit torques (added to the contact's) for the next physics step
         for m in range(nm):
             ctrl[i, m] = -force[i, m]
         limit_torques(qpos[i], qvel[i], lim_q, lim_v, lim_tab, qfrc[i])

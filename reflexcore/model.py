@@ -85,7 +85,7 @@ def layout(model: mujoco.MjModel) -> Layout:
         dof_adr=np.array([model.jnt_dofadr[j] for j in jid]),
         tendon_id=np.array([model.tendon(n).id for n in MUSCLES]),
         actuator_id=np.array([model.actuator(n).id for n in MUSCLES]),
-        sphere_geom=np.array([model.geom(n).id for n in CONTACT_SPHERES]),
+        sphere_geom=sphere_geoms(model),
         segment_body=np.array([model.body(n).id for n in SEGMENTS]),
         root_body=model.body("pelvis").id,
         grf_adr=np.array(grf),
@@ -109,6 +109,49 @@ def muscle_params(model: mujoco.MjModel | None = None):
     a = np.array(rows, dtype=float)
     return MuscleParams(names=MUSCLES, fmax=a[:, 0].copy(), lopt=a[:, 1].copy(),
                         lslack=a[:, 2].copy(), alpha_opt=a[:, 3].copy())
+
+
+def contact_params(model: mujoco.MjModel | None = None):
+    """Hunt-Crossley constants of the feet from the MJCF's `contact:hunt_crossley` numeric and the
+    contact spheres' radius (one source: the .osim's HuntCrossleyForce); raises ContactError if out of range."""
+    from .contact import NUMERIC, ContactError, params_from_values
+
+    model = model if model is not None else load_model()
+    try:
+        nid = model.numeric(NUMERIC).id
+    except KeyError:
+        raise ContactError(f"model has no numeric {NUMERIC!r} (regenerate it with models/build_model.py)") from None
+    adr, size = model.numeric_adr[nid], model.numeric_size[nid]
+    radii = {float(model.geom_size[model.geom(n).id, 0]) for n in CONTACT_SPHERES}
+    if len(radii) != 1:
+        raise ContactError(f"contact spheres must share one radius, have {sorted(radii)} m")
+    return params_from_values(model.numeric_data[adr:adr + size], radii.pop())
+
+
+def sphere_geoms(model: mujoco.MjModel) -> np.ndarray:
+    """(4,) geom ids of CONTACT_SPHERES (heel_r, toe_r, heel_l, toe_l)."""
+    return np.array([model.geom(n).id for n in CONTACT_SPHERES], np.int64)
+
+
+def sphere_chains(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+    """(4, nv) int: 1 where a dof moves each contact sphere's body; (nv,) int: 1 hinge, 0 slide.
+
+    Requires one dof per joint in dof order (true of H0918v3 and its reduced test variants)."""
+    if not (model.njnt == model.nv and np.array_equal(model.jnt_dofadr, np.arange(model.nv))):
+        raise RuntimeError("contact Jacobians need one dof per joint in dof order")
+    chain = np.zeros((len(CONTACT_SPHERES), model.nv), np.int64)
+    for s, g in enumerate(sphere_geoms(model)):
+        b = model.geom_bodyid[g]
+        while b > 0 and model.body_dofnum[b] == 0:
+            b = model.body_parentid[b]
+        dof = model.body_dofadr[b] + model.body_dofnum[b] - 1 if b > 0 else -1
+        while dof >= 0:
+            chain[s, dof] = 1
+            dof = model.dof_parentid[dof]
+    hinge = (model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE).astype(np.int64)
+    if not np.all((model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE) | (model.jnt_type == mujoco.mjtJoint.mjJNT_SLIDE)):
+        raise RuntimeError("contact Jacobians support hinge and slide joints only")
+    return chain, hinge
 
 
 def coords_to_qpos(model: mujoco.MjModel, coords: np.ndarray, lay: Layout | None = None) -> np.ndarray:

@@ -60,8 +60,12 @@ FL_HI = 1.80528
 BETA = 0.1              # fibre damping (Hyfydy xi)
 VMAX = 10.0             # max contraction velocity, l_opt/s
 A_MIN = 0.01            # minimum activation / excitation
-TAU_ACT = 0.01          # s
-TAU_DEACT = 0.04        # s
+TAU_ACT = 0.01          # s (OpenSim form)
+TAU_DEACT = 0.04        # s (OpenSim form)
+HYFYDY_ACT_RATE = 100.0    # 1/s: c1 + c2 of Hyfydy's da/dt = (u - a)(c1 u + c2), the paper's 0.01 s
+HYFYDY_DEACT_RATE = 25.0   # 1/s: c2, the paper's 0.04 s
+ACT_HYFYDY, ACT_OPENSIM = 0, 1  # activation-dynamics codes of the kernel
+ACTIVATION_CODES = {"hyfydy": ACT_HYFYDY, "opensim": ACT_OPENSIM}
 COS_ALPHA_MIN = 0.1     # cos of the maximum pennation angle (OpenSim default acos(0.1))
 SIN_ALPHA_MAX = float(np.sqrt(1.0 - COS_ALPHA_MIN ** 2))
 L_MIN_NORM = 0.3        # lower fibre length bound, l_opt units (also bounded by pennation)
@@ -346,6 +350,33 @@ def activation_step(a, u, dt):
     return u + (a - u) * np.exp(-dt / _tau(0.5 * (a + a_pred), rising))
 
 
+@njit(cache=True)
+def activation_step_hyfydy(a, u, dt):
+    """Hyfydy's activation after dt (s): da/dt = (u - a)(c1 u + c2), u held over the step (both clamped
+    to [0.01, 1]). Linear in a for a constant u, so the update is its exact solution
+    a' = u + (a - u) exp(-(c1 u + c2) dt): unconditionally stable, a' between a and u."""
+    u = min(max(u, A_MIN), 1.0)
+    a = min(max(a, A_MIN), 1.0)
+    c2 = HYFYDY_DEACT_RATE
+    c1 = HYFYDY_ACT_RATE - c2
+    return u + (a - u) * np.exp(-(c1 * u + c2) * dt)
+
+
+@njit(cache=True)
+def activation_update(a, u, dt, mode):
+    """Activation after dt (s) by the dynamics `mode` (ACT_HYFYDY or ACT_OPENSIM)."""
+    if mode == ACT_HYFYDY:
+        return activation_step_hyfydy(a, u, dt)
+    return activation_step(a, u, dt)
+
+
+def activation_code(name: str) -> int:
+    """Kernel code of an activation-dynamics name ('hyfydy' or 'opensim')."""
+    if name not in ACTIVATION_CODES:
+        raise ValueError(f"activation = {name!r} unknown: one of {', '.join(ACTIVATION_CODES)}")
+    return ACTIVATION_CODES[name]
+
+
 # --- batch kernels (N sims, M muscles) ---------------------------------------------------------
 @njit(cache=True)
 def muscle_step_batch(L, lmt, a, fmax, lopt, lslack, width, dt, out_v, out_force):
@@ -426,11 +457,11 @@ def curves_tendon(e):
 
 # --- isolated muscle ---------------------------------------------------------------------------
 @njit(cache=True)
-def _simulate_kernel(tg, lmt, u, fmax, lopt, lslack, width, L, a, v):
+def _simulate_kernel(tg, lmt, u, fmax, lopt, lslack, width, L, a, v, mode):
     """Step one muscle along grid tg; fills L (m), a, v (normalised) from their index-0 values."""
     for k in range(1, tg.size):
         dt = tg[k] - tg[k - 1]
-        a[k] = activation_step(a[k - 1], u[k - 1], dt)      # excitation held over the step
+        a[k] = activation_update(a[k - 1], u[k - 1], dt, mode)      # excitation held over the step
         L[k], v[k], _ = fiber_step(L[k - 1], lmt[k], a[k], fmax, lopt, lslack, width, dt, v[k - 1])
 
 
@@ -453,8 +484,11 @@ def _default_params() -> MuscleParams:
         return _model.muscle_params(_model.load_model())
 
 
-def simulate_isolated(name: str, t, lmt, excitation, params: MuscleParams | None = None, dt=None) -> dict[str, np.ndarray]:
+def simulate_isolated(name: str, t, lmt, excitation, params: MuscleParams | None = None, dt=None,
+                      activation: str = "hyfydy") -> dict[str, np.ndarray]:
     """Run muscle `name` alone from static equilibrium at (lmt[0], clamp(excitation[0])).
+
+    activation: 'hyfydy' (the paper's engine) or 'opensim' (OpenSim's Millard2012 activation dynamics).
 
     t (s, strictly increasing), lmt (m) and excitation (clamped to [0.01, 1], held constant over each
     step) have equal length. Steps at the spacing of t, or with fixed `dt` (s) on a grid from t[0]
@@ -468,6 +502,7 @@ def simulate_isolated(name: str, t, lmt, excitation, params: MuscleParams | None
             raise ValueError(f"unknown muscle {name!r}; allowed: {', '.join(MUSCLES)}")
         params = _default_params()
     j = params.index(name)
+    mode = activation_code(activation)
     t = _check_1d("t", t)
     if t.size < 2:
         raise ValueError("t: need at least 2 samples")
@@ -502,7 +537,7 @@ def simulate_isolated(name: str, t, lmt, excitation, params: MuscleParams | None
     a[0] = ug[0]
     L[0] = equilibrium_length(lg[0], a[0], fmax, lopt, lslack, width)
     v[0] = 0.0
-    _simulate_kernel(tg, lg, ug, fmax, lopt, lslack, width, L, a, v)
+    _simulate_kernel(tg, lg, ug, fmax, lopt, lslack, width, L, a, v, mode)
 
     if dt is not None:
         L, a, v = (np.interp(t, tg, x) for x in (L, a, v))

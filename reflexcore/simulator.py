@@ -13,8 +13,11 @@ import numpy as np
 from mujoco import batch as mjbatch
 
 from . import kernel, pathway
-from .model import Layout, coords_to_qpos, ground_corrected, layout, load_model, muscle_params
-from .muscle import A_MIN, curves_tendon, equilibrate_batch
+from .contact import csr_table
+from .model import (Layout, contact_params, coords_to_qpos, ground_corrected, layout, load_model, muscle_params,
+                    sphere_chains)
+from .muscle import A_MIN, activation_code, curves_tendon, equilibrate_batch
+from .physics import LEGACY, Physics
 from .names import N_MUSCLES
 from .objective import FALL_HEIGHT, distance
 from .objective import effort_window as effort_window_of
@@ -22,6 +25,9 @@ from .objective import effort_window as effort_window_of
 # Chosen from the convergence study in README ("Time step"): see reflexgait bench / tests/test_convergence.py.
 DEFAULT_TIMESTEP = 0.001  # s
 DEFAULT_RECORD_DT = 0.01  # s: one recorded sample per 10 ms (CSV, plots, playback)
+# SCONE's start (scone-core Model: initial_equilibration_activation): fibres are equilibrated at this
+# activation before the controller's first output sets the activations.
+INITIAL_EQUILIBRATION_ACTIVATION = 0.05
 
 
 def default_threads() -> int:
@@ -49,6 +55,7 @@ class Rollout:
     effort: float             # integral of sum a^3 over the effort window
     body_weight: float        # N
     timestep: float           # s
+    physics: Physics = LEGACY # what it ran on
 
     @property
     def fell(self) -> bool:
@@ -78,11 +85,19 @@ class BatchSimulator:
     """N simulations of H0918v3 with our muscles and the reflex controller, stepped together."""
 
     def __init__(self, nsim: int, *, timestep: float = DEFAULT_TIMESTEP, nthread: int | None = None,
-                 model: mujoco.MjModel | None = None):
-        """model: a variant of load_model() (e.g. without gravity, for tests); default the shipped MJCF."""
+                 model: mujoco.MjModel | None = None, physics: Physics = LEGACY):
+        """model: a variant of load_model() (e.g. without gravity, for tests); default the shipped MJCF.
+        physics: contact, activation dynamics and start (reflexcore.physics); Hunt-Crossley turns
+        MuJoCo's collision off (the kernel applies the sphere forces)."""
         if nsim < 1:
             raise ValueError(f"nsim = {nsim} must be >= 1")
+        if not isinstance(physics, Physics):
+            raise TypeError("physics must be a reflexcore.physics.Physics")
+        self.physics = physics
         self.model = model if model is not None else load_model(timestep)
+        self._modes = np.array([kernel.CONTACT_CODES[physics.contact], activation_code(physics.activation)], np.int64)
+        if physics.contact == "hunt_crossley":
+            self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
         self.dt = float(self.model.opt.timestep)
         self.lay: Layout = layout(self.model)
         if not (np.array_equal(self.lay.tendon_id, np.arange(N_MUSCLES))
@@ -109,6 +124,16 @@ class BatchSimulator:
         if len(lay.segment_body) != kernel.N_SEG:
             raise RuntimeError("kernel.N_SEG must equal len(model.SEGMENTS)")
         self._idx = np.concatenate([[lay.root_body], lay.grf_adr, lay.segment_body, lay.qpos_adr]).astype(np.int64)
+        # Hunt-Crossley tables (bound for the mujoco contact too: the kernel's signature is one)
+        m = self.model
+        self.contact = contact_params(m)
+        self._ctab = np.append(self.contact.table(), self.contact.radius)
+        self._chain, self._hinge = sphere_chains(m)
+        self._m_csr = csr_table(m)
+        self.geom_xpos, self.xanchor, self.xaxis = b.bind("geom_xpos"), b.bind("xanchor"), b.bind("xaxis")
+        self.Mcsr = b.bind("M")
+        self.cforce = np.zeros((nsim, len(lay.sphere_geom), 2))
+        self._work = np.zeros((m.nv, m.nv + 2 * len(lay.sphere_geom)))
 
         self._allocated = False
 
@@ -158,6 +183,7 @@ class BatchSimulator:
         self.seg_ids = np.ascontiguousarray(self.lay.segment_body)
         self.seg_x0 = self.xipos[:, self.seg_ids, 0].copy()
         self.seg_x_end = self.seg_x0.copy()
+        self.cforce[:] = 0.0
         self._initial_activation()
 
         nsteps = int(round(self.t_end / self.dt))
@@ -177,16 +203,29 @@ class BatchSimulator:
         return self.mp.fmax * curves_tendon((lt - self.mp.lslack) / self.mp.lslack)
 
     def _initial_activation(self) -> None:
-        """Start relaxed: every muscle at the minimum activation 0.01, fibres in static equilibrium.
+        """Muscle state at t = 0: fibres in static equilibrium at the start's activations.
 
-        SCONE's walking state carries no activations. Starting at the controller's own output instead
-        (a damped fixed point) gave impulsive first-step accelerations (1e4 rad/s^2 at the ankles) and a
-        start that did not converge in the time step; from rest the reflexes ramp the activations up
-        through the activation dynamics within the first delays.
+        'relaxed': every muscle at the minimum activation 0.01. 'controller' (SCONE's
+        initialize_activations_from_controller): fibres equilibrated at 0.05, the controller's output
+        from those fibres (delay lines filled with them) becomes the activations, fibres equilibrated again.
         """
-        self.act[:] = A_MIN
         lmt = np.ascontiguousarray(self.lmt)
-        equilibrate_batch(lmt, self.act, self.mp.fmax, self.mp.lopt, self.mp.lslack, self.width, self.L)
+        mp = self.mp
+        if self.physics.start == "controller":
+            self.act[:] = INITIAL_EQUILIBRATION_ACTIVATION
+            equilibrate_batch(lmt, self.act, mp.fmax, mp.lopt, mp.lslack, self.width, self.L)
+            self.force[:] = self._tendon_force(self.L)
+            self.histL[:] = (self.L / mp.lopt)[:, None, :]
+            self.histF[:] = (self.force / mp.fmax)[:, None, :]
+            tgt, src, kl, kf = self._net
+            for i in range(self.nsim):
+                kernel.excite(self.params[i], self.histL[i], self.histF[i], pathway.C_INDEX, kl, kf, tgt, src,
+                              self.dsteps, self.D, 0, self.u[i])
+            self.act[:] = np.clip(self.u, A_MIN, 1.0)
+            self.u[:] = 0.0
+        else:
+            self.act[:] = A_MIN
+        equilibrate_batch(lmt, self.act, mp.fmax, mp.lopt, mp.lslack, self.width, self.L)
         self.force[:] = self._tendon_force(self.L)
 
     # --- stepping ------------------------------------------------------------------------------
@@ -196,7 +235,9 @@ class BatchSimulator:
             self.lmt, self.com, self.qpos, self.qvel, self.ctrl, self.qfrc, self.xipos, self.sens, self.seg_x_end,
             self.L, self.vel, self.act, self.force, self.u, self._mus, self.params, self.histL, self.histF,
             self._net, pathway.C_INDEX, self.dsteps, self._lim_idx, self.lay.limit_table, self._idx,
-            self.rec_every, self.rec_i, self.rec)
+            self.rec_every, self.rec_i, self.rec,
+            self._modes, self.geom_xpos, self.xanchor, self.xaxis, self.Mcsr, self.lay.sphere_geom, self._chain,
+            self._hinge, self._m_csr, self._ctab, self.cforce, self._work)
 
     def step(self, nstep: int = 1) -> int:
         """Advance every running simulation by up to nstep steps; returns how many still run."""
@@ -254,13 +295,14 @@ class BatchSimulator:
             fiber_length=col(kernel.REC_L, N_MUSCLES), force=col(kernel.REC_F, N_MUSCLES),
             mtu_length=col(kernel.REC_LMT, N_MUSCLES),
             status=kernel.STATUS_NAMES[int(self.status[i])], t_sim=float(self.t_sim[i]) if self.status[i] else float(self.kstep[i] * self.dt),
-            distance=float(d), effort=float(self.effort[i]), body_weight=self.lay.body_weight, timestep=self.dt)
+            distance=float(d), effort=float(self.effort[i]), body_weight=self.lay.body_weight, timestep=self.dt,
+            physics=self.physics)
 
 
 def simulate(params, coords, velocities, t_end: float, *, timestep: float = DEFAULT_TIMESTEP,
-             record_dt: float | None = DEFAULT_RECORD_DT, effort_window=None) -> Rollout:
-    """Run one simulation to the end (t_end or a fall) and return its record."""
-    sim = BatchSimulator(1, timestep=timestep, nthread=1)
+             record_dt: float | None = DEFAULT_RECORD_DT, effort_window=None, physics: Physics = LEGACY) -> Rollout:
+    """Run one simulation to the end (t_end or a fall) on `physics` and return its record."""
+    sim = BatchSimulator(1, timestep=timestep, nthread=1, physics=physics)
     sim.reset(params, coords, velocities, t_end=t_end, effort_window=effort_window, record_dt=record_dt)
     sim.run()
     return sim.rollout(0)

@@ -1,0 +1,318 @@
+"""Hunt-Crossley sphere-on-plane contact with Simbody/OpenSim friction (OpenSim's HuntCrossleyForce).
+
+Per sphere of radius R at depth d (m) into the floor, penetrating at d_dot (m/s), slipping at v (m/s):
+
+    F_n = (4/3) k sqrt(R) d^1.5 (1 + 1.5 c d_dot),   clipped at 0            (N, upward on the foot)
+    mu(v) = min(v/v_t, 1) (mu_d + 2 (mu_s - mu_d) / (1 + (v/v_t)^2)) + mu_v v
+    F_t = -sign(v) mu(|v|) F_n                                                  (N, against the slip)
+
+k is the combined stiffness. OpenSim stores each material's stiffness as s^(2/3) and weights two
+equal materials by 1/2, so k = s / 2^1.5 for s = 5e6 on both sides (1.768e6). The constants are read
+from the MJCF's `contact:hunt_crossley` numeric (written by models/build_model.py from the .osim):
+k, c (s/m), mu_s, mu_d, mu_v (s/m), v_t (m/s).
+
+The kernel applies these forces as generalised forces J^T F (with MuJoCo's collision off). Their
+damping and friction are stiff (d F_t / d v = 8.6 F_n per m/s near zero slip), so the kernel treats
+their dissipative part (normal damping and friction) as linearly implicit dampers:
+F_d = (I - dt D A)^-1 F_d(v), with D = dF_d/dv of every active sphere and A = J M^-1 J^T the inverse
+effective mass at the contact points; the elastic part (4/3) k sqrt(R) d^1.5 stays explicit, so a body
+at rest gets exactly F(v = 0) (see `implicit_forces`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+# Index of each constant in the MJCF numeric and in the kernel's table.
+K, C, MU_S, MU_D, MU_V, V_T = range(6)
+FIELDS = ("stiffness", "dissipation", "static_friction", "dynamic_friction", "viscous_friction",
+          "transition_velocity")
+# Allowed ranges of the constants (SI); checked when a model is loaded.
+RANGES = {"stiffness": (1e3, 1e10), "dissipation": (0.0, 100.0), "static_friction": (0.0, 10.0),
+          "dynamic_friction": (0.0, 10.0), "viscous_friction": (0.0, 100.0), "transition_velocity": (1e-4, 10.0)}
+NUMERIC = "contact:hunt_crossley"
+
+
+class ContactError(ValueError):
+    """Contact constants out of range; the message names the field and the range."""
+
+
+@dataclass(frozen=True)
+class ContactParams:
+    """Hunt-Crossley constants of the feet (SI): combined stiffness k (N/m^2), dissipation c (s/m),
+    friction coefficients, viscous friction mu_v (s/m) and transition velocity v_t (m/s); radius (m)."""
+
+    stiffness: float = 5e6 / 2 ** 1.5
+    dissipation: float = 1.0
+    static_friction: float = 0.9
+    dynamic_friction: float = 0.6
+    viscous_friction: float = 0.6
+    transition_velocity: float = 0.15
+    radius: float = 0.03
+
+    def __post_init__(self) -> None:
+        for name in FIELDS:
+            v = getattr(self, name)
+            lo, hi = RANGES[name]
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and lo <= v <= hi):
+                raise ContactError(f"{NUMERIC} {name} = {v!r} out of range [{lo:g}, {hi:g}]")
+        if not (0.001 <= self.radius <= 0.2):
+            raise ContactError(f"contact sphere radius = {self.radius!r} out of range [0.001, 0.2] m")
+
+    def table(self) -> np.ndarray:
+        """The six constants in kernel order (K, C, MU_S, MU_D, MU_V, V_T)."""
+        return np.array([getattr(self, n) for n in FIELDS], float)
+
+
+def params_from_values(values, radius: float) -> ContactParams:
+    """ContactParams from the numeric's six values (kernel order) and the sphere radius (m)."""
+    values = np.asarray(values, float).ravel()
+    if values.size != len(FIELDS):
+        raise ContactError(f"{NUMERIC} must hold {len(FIELDS)} values ({', '.join(FIELDS)}), has {values.size}")
+    return ContactParams(**{n: float(v) for n, v in zip(FIELDS, values)}, radius=float(radius))
+
+
+@njit(cache=True, nogil=True)
+def normal_force(depth, rate, radius, tab):
+    """Hunt-Crossley normal force (N, >= 0), its elastic part (N) and its derivative by the penetration
+    rate (N s/m); all zero out of contact or where the damping pulls harder than the spring pushes."""
+    if depth <= 0.0:
+        return 0.0, 0.0, 0.0
+    fh = (4.0 / 3.0) * tab[K] * np.sqrt(radius) * depth * np.sqrt(depth)
+    f = fh * (1.0 + 1.5 * tab[C] * rate)
+    if f <= 0.0:
+        return 0.0, 0.0, 0.0
+    return f, fh, 1.5 * tab[C] * fh
+
+
+@njit(cache=True, nogil=True)
+def friction_coefficient(v, tab):
+    """mu(v) for a slip speed v >= 0 (m/s), and d mu / d v (s/m)."""
+    vt = tab[V_T]
+    x = v / vt
+    mud, mus = tab[MU_D], tab[MU_S]
+    g = mud + 2.0 * (mus - mud) / (1.0 + x * x)
+    dg = -4.0 * (mus - mud) * x / ((1.0 + x * x) ** 2) / vt
+    if x < 1.0:
+        mu = x * g + tab[MU_V] * v
+        dmu = g / vt + x * dg + tab[MU_V]
+    else:
+        mu = g + tab[MU_V] * v
+        dmu = dg + tab[MU_V]
+    return mu, dmu
+
+
+@njit(cache=True, nogil=True)
+def sphere_force_scalar(depth, rate, slip, radius, tab):
+    """(normal, friction) in N of one sphere: friction along +x on the foot for a slip velocity `slip`."""
+    fn, _, _ = normal_force(depth, rate, radius, tab)
+    mu, _ = friction_coefficient(abs(slip), tab)
+    ft = -mu * fn if slip > 0.0 else (mu * fn if slip < 0.0 else 0.0)
+    return fn, ft
+
+
+@njit(cache=True)
+def _sphere_force_arrays(d, r, s, radius, tab, fn, ft):
+    for i in range(d.shape[0]):
+        fn[i], ft[i] = sphere_force_scalar(d[i], r[i], s[i], radius, tab)
+
+
+def sphere_force(depth_m, penetration_rate_mps, slip_speed_mps, params: ContactParams | None = None):
+    """Normal (N, >= 0, upward) and friction (N, along +x on the foot) of one sphere on the floor.
+
+    Vectorised: the three inputs broadcast; depth (m) > 0 inside the floor, penetration rate (m/s) > 0
+    going deeper, slip speed (m/s) of the contact point along +x (friction opposes it).
+    """
+    p = params or ContactParams()
+    d, r, s = np.broadcast_arrays(np.asarray(depth_m, float), np.asarray(penetration_rate_mps, float),
+                                  np.asarray(slip_speed_mps, float))
+    shape = d.shape
+    fn, ft = np.empty(d.size), np.empty(d.size)
+    _sphere_force_arrays(np.ascontiguousarray(d).ravel(), np.ascontiguousarray(r).ravel(),
+                         np.ascontiguousarray(s).ravel(), p.radius, p.table(), fn, ft)
+    return fn.reshape(shape), ft.reshape(shape)
+
+
+# --- the kernel's part: forces of every sphere of one simulation, linearly implicit ----------------
+N_SPHERES = 4
+NROW = 2 * N_SPHERES  # rows (x, z) of each sphere
+
+
+@njit(cache=True, nogil=True)
+def _dense_mass(Mcsr, rowadr, rownnz, colind, nv, out):
+    """Dense symmetric mass matrix (nv, nv) from MuJoCo's CSR lower triangle."""
+    for i in range(nv):
+        for k in range(rownnz[i]):
+            j = colind[rowadr[i] + k]
+            v = Mcsr[rowadr[i] + k]
+            out[i, j] = v
+            out[j, i] = v
+
+
+@njit(cache=True, nogil=True)
+def _cholesky_solve(Mfull, B, nv, ncol):
+    """Solve M X = B in place of B (nv, ncol) by Cholesky; M (nv, nv) is overwritten by its factor."""
+    for j in range(nv):
+        s = Mfull[j, j]
+        for k in range(j):
+            s -= Mfull[j, k] * Mfull[j, k]
+        ljj = np.sqrt(s)
+        Mfull[j, j] = ljj
+        for i in range(j + 1, nv):
+            s = Mfull[i, j]
+            for k in range(j):
+                s -= Mfull[i, k] * Mfull[j, k]
+            Mfull[i, j] = s / ljj
+    for c in range(ncol):
+        for i in range(nv):
+            s = B[i, c]
+            for k in range(i):
+                s -= Mfull[i, k] * B[k, c]
+            B[i, c] = s / Mfull[i, i]
+        for i in range(nv - 1, -1, -1):
+            s = B[i, c]
+            for k in range(i + 1, nv):
+                s -= Mfull[k, i] * B[k, c]
+            B[i, c] = s / Mfull[i, i]
+
+
+@njit(cache=True, nogil=True)
+def _gauss_solve(A, b, n):
+    """Solve A x = b in place of b by Gaussian elimination with partial pivoting (A overwritten)."""
+    for c in range(n):
+        p = c
+        for r in range(c + 1, n):
+            if abs(A[r, c]) > abs(A[p, c]):
+                p = r
+        if p != c:
+            for k in range(n):
+                A[c, k], A[p, k] = A[p, k], A[c, k]
+            b[c], b[p] = b[p], b[c]
+        for r in range(c + 1, n):
+            f = A[r, c] / A[c, c]
+            if f != 0.0:
+                for k in range(c, n):
+                    A[r, k] -= f * A[c, k]
+                b[r] -= f * b[c]
+    for r in range(n - 1, -1, -1):
+        s = b[r]
+        for k in range(r + 1, n):
+            s -= A[r, k] * b[k]
+        b[r] = s / A[r, r]
+
+
+@njit(cache=True, nogil=True)
+def implicit_forces(geom_xpos, xanchor, xaxis, qvel, Mcsr, sphere_geom, chain, dof_hinge,
+                    rowadr, rownnz, colind, radius, tab, dt, qfrc, cforce, work):
+    """Contact forces of the four spheres of one simulation, added to qfrc (nv,) as J^T F.
+
+    geom_xpos (ngeom, 3), xanchor/xaxis (njnt, 3) (one dof per joint), qvel (nv,), Mcsr: MuJoCo's M;
+    sphere_geom (4,); chain (4, nv): 1 where the dof moves the sphere; dof_hinge (nv,): 1 hinge, 0 slide.
+    cforce (4, 2): the force (x, z) on each sphere's foot (N). work: (nv, nv + 2 NROW) scratch.
+    Each contact point is the middle of the overlap, (x, y, -d/2) for a sphere centre at height R - d.
+    """
+    nv = qvel.shape[0]
+    J = np.zeros((NROW, nv))
+    f0 = np.zeros(NROW)
+    fel = np.zeros(N_SPHERES)
+    D = np.zeros((NROW, NROW))
+    active = 0
+    for s in range(N_SPHERES):
+        cx, cy, cz = geom_xpos[sphere_geom[s], 0], geom_xpos[sphere_geom[s], 1], geom_xpos[sphere_geom[s], 2]
+        depth = radius - cz
+        cforce[s, 0] = 0.0
+        cforce[s, 1] = 0.0
+        if depth <= 0.0:
+            continue
+        pz = -0.5 * depth
+        vx = 0.0
+        vz = 0.0
+        for j in range(nv):
+            if chain[s, j] == 0:
+                continue
+            if dof_hinge[j]:
+                rx, ry, rz = cx - xanchor[j, 0], cy - xanchor[j, 1], pz - xanchor[j, 2]
+                ax, ay, az = xaxis[j, 0], xaxis[j, 1], xaxis[j, 2]
+                jx = ay * rz - az * ry
+                jz = ax * ry - ay * rx
+            else:
+                jx, jz = xaxis[j, 0], xaxis[j, 2]
+            J[2 * s, j] = jx
+            J[2 * s + 1, j] = jz
+            vx += jx * qvel[j]
+            vz += jz * qvel[j]
+        fn, fh, dfn = normal_force(depth, -vz, radius, tab)
+        if fn <= 0.0:
+            continue
+        active += 1
+        slip = abs(vx)
+        mu, dmu = friction_coefficient(slip, tab)
+        sg = 1.0 if vx > 0.0 else (-1.0 if vx < 0.0 else 0.0)
+        f0[2 * s] = -sg * mu * fn
+        f0[2 * s + 1] = fn - fh  # the normal damping; the elastic part fh is added after the solve
+        fel[s] = fh
+        # D = dF/dv (x, z): d F_n / d v_z = -dfn; d F_t / d v_x = -dmu fn (dissipative part only);
+        # d F_t / d v_z = -sg mu d F_n / d v_z.
+        D[2 * s, 2 * s] = min(-dmu * fn, 0.0)
+        D[2 * s, 2 * s + 1] = sg * mu * dfn
+        D[2 * s + 1, 2 * s + 1] = -dfn
+    if active == 0:
+        return 0
+    # A = J M^-1 J^T
+    Mf = work[:, :nv]
+    X = work[:, nv:nv + NROW]
+    for i in range(nv):
+        for j in range(nv):
+            Mf[i, j] = 0.0
+        for r in range(NROW):
+            X[i, r] = J[r, i]
+    _dense_mass(Mcsr, rowadr, rownnz, colind, nv, Mf)
+    _cholesky_solve(Mf, X, nv, NROW)
+    A = np.zeros((NROW, NROW))
+    for r in range(NROW):
+        for c in range(NROW):
+            s_ = 0.0
+            for k in range(nv):
+                s_ += J[r, k] * X[k, c]
+            A[r, c] = s_
+    # (I - dt D A) F_d = f0
+    S = np.zeros((NROW, NROW))
+    for r in range(NROW):
+        for c in range(NROW):
+            s_ = 0.0
+            for k in range(NROW):
+                s_ += D[r, k] * A[k, c]
+            S[r, c] = (1.0 if r == c else 0.0) - dt * s_
+    _gauss_solve(S, f0, NROW)
+    for s in range(N_SPHERES):
+        fz = f0[2 * s + 1] + fel[s]
+        if fz < 0.0:
+            fz = 0.0
+        cforce[s, 0] = f0[2 * s]
+        cforce[s, 1] = fz
+        for j in range(nv):
+            qfrc[j] += J[2 * s, j] * f0[2 * s] + J[2 * s + 1, j] * fz
+    return active
+
+
+def csr_table(model) -> np.ndarray:
+    """(3, max(nM, nv)) int: MuJoCo's M_rowadr, M_rownnz, M_colind, zero-padded (the kernel's m_csr)."""
+    csr = np.zeros((3, max(model.nM, model.nv)), np.int64)
+    csr[0, :model.nv], csr[1, :model.nv], csr[2, :model.nM] = model.M_rowadr, model.M_rownnz, model.M_colind
+    return csr
+
+
+def add_forces(model, data, sphere_geom, chain, hinge, params: ContactParams, dt: float | None = None) -> np.ndarray:
+    """Add the four spheres' forces at data's state to data.qfrc_applied (plain MjData, e.g. in tests).
+
+    Needs data's kinematics and mass matrix current (mj_forward or after mj_step). Returns (4, 2):
+    each sphere's (x, z) force on the foot (N). dt: the implicit scheme's step (default the model's)."""
+    cforce = np.zeros((N_SPHERES, 2))
+    work = np.zeros((model.nv, model.nv + NROW))
+    tab = params.table()
+    implicit_forces(data.geom_xpos, data.xanchor, data.xaxis, data.qvel, data.M, np.asarray(sphere_geom, np.int64),
+                    np.asarray(chain, np.int64), np.asarray(hinge, np.int64), *csr_table(model), params.radius, tab,
+                    float(dt if dt is not None else model.opt.timestep), data.qfrc_applied, cforce, work)
+    return cforce

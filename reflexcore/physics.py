@@ -1,0 +1,59 @@
+"""Which physics a simulation runs on: foot contact, activation dynamics and the start of the muscles.
+
+The paper's engine (Hyfydy) uses Hunt-Crossley spheres with OpenSim's friction, Hyfydy's activation
+dynamics and SCONE's start (activations from the controller's first output). The presets found
+before that physics existed ran on MuJoCo's soft contact, OpenSim's activation dynamics and a relaxed
+start; a preset names the physics it was found on, so each keeps playing on its own.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+CONTACTS = ("hunt_crossley", "mujoco")
+ACTIVATIONS = ("hyfydy", "opensim")
+STARTS = ("controller", "relaxed")
+FIELDS = {"contact": CONTACTS, "activation": ACTIVATIONS, "start": STARTS}
+
+
+class PhysicsError(ValueError):
+    """An unknown contact, activation or start name; the message names the field and the choices."""
+
+
+@dataclass(frozen=True)
+class Physics:
+    """contact: 'hunt_crossley' (reflexcore.contact) or 'mujoco' (MuJoCo's soft contact);
+    activation: 'hyfydy' (da/dt = (u - a)(c1 u + c2)) or 'opensim' (tau scaled by 0.5 + 1.5 a);
+    start: 'controller' (SCONE: activations from the controller's first output) or 'relaxed' (all 0.01)."""
+
+    contact: str = "hunt_crossley"
+    activation: str = "hyfydy"
+    start: str = "controller"
+
+    def __post_init__(self) -> None:
+        for name, allowed in FIELDS.items():
+            v = getattr(self, name)
+            if not isinstance(v, str) or v not in allowed:
+                raise PhysicsError(f"physics.{name} = {v!r} unknown: one of {', '.join(allowed)}")
+
+    def to_dict(self) -> dict[str, str]:
+        return asdict(self)
+
+    @property
+    def label(self) -> str:
+        """Short human-readable name, e.g. 'paper (hunt_crossley, hyfydy, controller start)'."""
+        kind = "paper" if self == PAPER else ("legacy" if self == LEGACY else "custom")
+        return f"{kind} ({self.contact}, {self.activation}, {self.start} start)"
+
+
+PAPER = Physics()                                  # what the paper ran; the default of a new search
+LEGACY = Physics("mujoco", "opensim", "relaxed")   # what presets without a [physics] table were found on
+
+
+def physics_from_table(table) -> Physics:
+    """A Physics from a preset's [physics] table (a mapping of the three names); missing keys are PAPER's."""
+    if not isinstance(table, dict):
+        raise PhysicsError(f"physics must be a table with keys {', '.join(FIELDS)}")
+    unknown = sorted(set(table) - set(FIELDS))
+    if unknown:
+        raise PhysicsError(f"physics.{unknown[0]} is not a field: allowed {', '.join(FIELDS)}")
+    return Physics(**{k: table[k] for k in FIELDS if k in table})
