@@ -13,10 +13,12 @@ k, c (s/m), mu_s, mu_d, mu_v (s/m), v_t (m/s).
 
 The kernel applies these forces as generalised forces J^T F (with MuJoCo's collision off). Their
 damping and friction are stiff (d F_t / d v = 8.6 F_n per m/s near zero slip), so the kernel treats
-their dissipative part (normal damping and friction) as linearly implicit dampers:
-F_d = (I - dt D A)^-1 F_d(v), with D = dF_d/dv of every active sphere and A = J M^-1 J^T the inverse
-effective mass at the contact points; the elastic part (4/3) k sqrt(R) d^1.5 stays explicit, so a body
-at rest gets exactly F(v = 0) (see `implicit_forces`).
+their dissipative part (normal damping and friction) as dampers F_d = -S v with the coefficients
+S = diag(mu(|v|) F_n / |v|, 1.5 c F_elastic) frozen over the step and the velocity taken at the end of
+the step, v + dt A F_d, where A = J M^-1 J^T is the inverse effective mass at the contact points:
+(I + dt S A) F_d = -S v. With S >= 0 and A positive semi-definite this is stable for any step and
+cannot reverse a slip within one step; the elastic part (4/3) k sqrt(R) d^1.5 stays explicit, so a
+body at rest gets exactly F(v = 0) (see `implicit_forces`).
 """
 from __future__ import annotations
 
@@ -89,19 +91,15 @@ def normal_force(depth, rate, radius, tab):
 
 @njit(cache=True, nogil=True)
 def friction_coefficient(v, tab):
-    """mu(v) for a slip speed v >= 0 (m/s), and d mu / d v (s/m)."""
+    """mu(v) for a slip speed v >= 0 (m/s), and mu(v) / v (s/m), finite at v = 0 (the slope there)."""
     vt = tab[V_T]
     x = v / vt
     mud, mus = tab[MU_D], tab[MU_S]
     g = mud + 2.0 * (mus - mud) / (1.0 + x * x)
-    dg = -4.0 * (mus - mud) * x / ((1.0 + x * x) ** 2) / vt
     if x < 1.0:
-        mu = x * g + tab[MU_V] * v
-        dmu = g / vt + x * dg + tab[MU_V]
-    else:
-        mu = g + tab[MU_V] * v
-        dmu = dg + tab[MU_V]
-    return mu, dmu
+        return x * g + tab[MU_V] * v, g / vt + tab[MU_V]
+    mu = g + tab[MU_V] * v
+    return mu, mu / v
 
 
 @njit(cache=True, nogil=True)
@@ -203,21 +201,32 @@ def _gauss_solve(A, b, n):
         b[r] = s / A[r, r]
 
 
-@njit(cache=True, nogil=True)
-def implicit_forces(geom_xpos, xanchor, xaxis, qvel, Mcsr, sphere_geom, chain, dof_hinge,
-                    rowadr, rownnz, colind, radius, tab, dt, qfrc, cforce, work):
-    """Contact forces of the four spheres of one simulation, added to qfrc (nv,) as J^T F.
+# Weight of the end-of-step position in the elastic force, F_el(q + THETA dt v_new): 0 is explicit
+# (unstable once dt sqrt(k_contact / m_eff) > 2, met at heel strike at 2 ms), 1 is implicit Euler.
+THETA = 1.0
 
-    geom_xpos (ngeom, 3), xanchor/xaxis (njnt, 3) (one dof per joint), qvel (nv,), Mcsr: MuJoCo's M;
+
+@njit(cache=True, nogil=True)
+def implicit_forces(geom_xpos, xanchor, xaxis, qvel, qacc, Mcsr, sphere_geom, chain, dof_hinge,
+                    rowadr, rownnz, colind, radius, tab, dt, use_acc, qfrc_prev, qfrc, cforce, work):
+    """Contact forces of the four spheres of one simulation, added to qfrc (nv,) as J^T F; returns how many touch.
+
+    Linearly implicit: each force is taken at the end of the step, F = F_el + theta dt K v_new - S v_new
+    (K: the Hertz stiffness -1.5 F_el / d on the normal, S: the dampers of the module docstring), with the
+    contact points' velocity v_new = v + dt (A F + b), A = J M^-1 J^T. b is the points' acceleration by
+    every other force, taken from the last step (J (qacc - M^-1 qfrc_prev), use_acc = 1; 0 on the first
+    step): so a body at rest keeps exactly F(v = 0) and a steady creep is the friction law's.
+    geom_xpos (ngeom, 3), xanchor/xaxis (njnt, 3) (one dof per joint), qvel, qacc (nv,), Mcsr: MuJoCo's M;
     sphere_geom (4,); chain (4, nv): 1 where the dof moves the sphere; dof_hinge (nv,): 1 hinge, 0 slide.
-    cforce (4, 2): the force (x, z) on each sphere's foot (N). work: (nv, nv + 2 NROW) scratch.
+    qfrc_prev (nv,): this contact's generalised force of the last step. cforce (4, 2): the force (x, z) on
+    each sphere's foot (N). work: (nv, nv + 2 NROW + 1) scratch.
     Each contact point is the middle of the overlap, (x, y, -d/2) for a sphere centre at height R - d.
     """
     nv = qvel.shape[0]
     J = np.zeros((NROW, nv))
-    f0 = np.zeros(NROW)
-    fel = np.zeros(N_SPHERES)
-    D = np.zeros((NROW, NROW))
+    rhs = np.zeros(NROW)
+    vel = np.zeros(NROW)
+    E = np.zeros(NROW)  # diagonal of theta dt K - S (N s/m, <= 0)
     active = 0
     for s in range(N_SPHERES):
         cx, cy, cz = geom_xpos[sphere_geom[s], 0], geom_xpos[sphere_geom[s], 1], geom_xpos[sphere_geom[s], 2]
@@ -247,29 +256,27 @@ def implicit_forces(geom_xpos, xanchor, xaxis, qvel, Mcsr, sphere_geom, chain, d
         if fn <= 0.0:
             continue
         active += 1
-        slip = abs(vx)
-        mu, dmu = friction_coefficient(slip, tab)
-        sg = 1.0 if vx > 0.0 else (-1.0 if vx < 0.0 else 0.0)
-        f0[2 * s] = -sg * mu * fn
-        f0[2 * s + 1] = fn - fh  # the normal damping; the elastic part fh is added after the solve
-        fel[s] = fh
-        # D = dF/dv (x, z): d F_n / d v_z = -dfn; d F_t / d v_x = -dmu fn (dissipative part only);
-        # d F_t / d v_z = -sg mu d F_n / d v_z.
-        D[2 * s, 2 * s] = min(-dmu * fn, 0.0)
-        D[2 * s, 2 * s + 1] = sg * mu * dfn
-        D[2 * s + 1, 2 * s + 1] = -dfn
+        mu, mu_per_v = friction_coefficient(abs(vx), tab)
+        vel[2 * s] = vx
+        vel[2 * s + 1] = vz
+        rhs[2 * s + 1] = fh
+        E[2 * s] = -mu_per_v * fn                               # friction's secant coefficient
+        E[2 * s + 1] = -dfn - THETA * dt * 1.5 * fh / depth     # normal damping and Hertz stiffness
     if active == 0:
+        for j in range(nv):
+            qfrc_prev[j] = 0.0
         return 0
-    # A = J M^-1 J^T
+    # A = J M^-1 J^T and M^-1 qfrc_prev
     Mf = work[:, :nv]
-    X = work[:, nv:nv + NROW]
+    X = work[:, nv:nv + NROW + 1]
     for i in range(nv):
         for j in range(nv):
             Mf[i, j] = 0.0
         for r in range(NROW):
             X[i, r] = J[r, i]
+        X[i, NROW] = qfrc_prev[i]
     _dense_mass(Mcsr, rowadr, rownnz, colind, nv, Mf)
-    _cholesky_solve(Mf, X, nv, NROW)
+    _cholesky_solve(Mf, X, nv, NROW + 1)
     A = np.zeros((NROW, NROW))
     for r in range(NROW):
         for c in range(NROW):
@@ -277,23 +284,29 @@ def implicit_forces(geom_xpos, xanchor, xaxis, qvel, Mcsr, sphere_geom, chain, d
             for k in range(nv):
                 s_ += J[r, k] * X[k, c]
             A[r, c] = s_
-    # (I - dt D A) F_d = f0
+    # (I - dt E A) F = F_el + E (v + dt b)
     S = np.zeros((NROW, NROW))
     for r in range(NROW):
+        b = 0.0
+        if use_acc:
+            for k in range(nv):
+                b += J[r, k] * (qacc[k] - X[k, NROW])
+        rhs[r] += E[r] * (vel[r] + dt * b)
         for c in range(NROW):
-            s_ = 0.0
-            for k in range(NROW):
-                s_ += D[r, k] * A[k, c]
-            S[r, c] = (1.0 if r == c else 0.0) - dt * s_
-    _gauss_solve(S, f0, NROW)
+            S[r, c] = (1.0 if r == c else 0.0) - dt * E[r] * A[r, c]
+    _gauss_solve(S, rhs, NROW)
+    for j in range(nv):
+        qfrc_prev[j] = 0.0
     for s in range(N_SPHERES):
-        fz = f0[2 * s + 1] + fel[s]
+        fz = rhs[2 * s + 1]
         if fz < 0.0:
             fz = 0.0
-        cforce[s, 0] = f0[2 * s]
+        cforce[s, 0] = rhs[2 * s]
         cforce[s, 1] = fz
         for j in range(nv):
-            qfrc[j] += J[2 * s, j] * f0[2 * s] + J[2 * s + 1, j] * fz
+            g = J[2 * s, j] * rhs[2 * s] + J[2 * s + 1, j] * fz
+            qfrc[j] += g
+            qfrc_prev[j] += g
     return active
 
 
@@ -304,15 +317,17 @@ def csr_table(model) -> np.ndarray:
     return csr
 
 
-def add_forces(model, data, sphere_geom, chain, hinge, params: ContactParams, dt: float | None = None) -> np.ndarray:
+def add_forces(model, data, sphere_geom, chain, hinge, params: ContactParams, qfrc_prev: np.ndarray,
+               first: bool = False) -> np.ndarray:
     """Add the four spheres' forces at data's state to data.qfrc_applied (plain MjData, e.g. in tests).
 
-    Needs data's kinematics and mass matrix current (mj_forward or after mj_step). Returns (4, 2):
-    each sphere's (x, z) force on the foot (N). dt: the implicit scheme's step (default the model's)."""
+    Needs data's kinematics and mass matrix current and data.qacc from the last mj_step (first=True
+    before the first step). qfrc_prev (nv,): the contact's generalised force of the last call, updated
+    in place. Returns (4, 2): each sphere's (x, z) force on the foot (N)."""
     cforce = np.zeros((N_SPHERES, 2))
-    work = np.zeros((model.nv, model.nv + NROW))
-    tab = params.table()
-    implicit_forces(data.geom_xpos, data.xanchor, data.xaxis, data.qvel, data.M, np.asarray(sphere_geom, np.int64),
-                    np.asarray(chain, np.int64), np.asarray(hinge, np.int64), *csr_table(model), params.radius, tab,
-                    float(dt if dt is not None else model.opt.timestep), data.qfrc_applied, cforce, work)
+    work = np.zeros((model.nv, model.nv + NROW + 1))
+    implicit_forces(data.geom_xpos, data.xanchor, data.xaxis, data.qvel, data.qacc, data.M,
+                    np.asarray(sphere_geom, np.int64), np.asarray(chain, np.int64), np.asarray(hinge, np.int64),
+                    *csr_table(model), params.radius, params.table(), float(model.opt.timestep), int(not first),
+                    qfrc_prev, data.qfrc_applied, cforce, work)
     return cforce

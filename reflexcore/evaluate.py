@@ -9,6 +9,7 @@ import numpy as np
 
 from . import kernel
 from .objective import cost_terms, effort_window
+from .physics import LEGACY, Physics
 from .preset import Objective, Preset
 from .simulator import DEFAULT_TIMESTEP, BatchResult, BatchSimulator, default_threads
 
@@ -44,11 +45,11 @@ def objective_for(preset: Preset, duration: float | None) -> Objective:
     return dataclasses.replace(preset.objective, t_max=float(duration))
 
 
-def simulator(n: int, timestep: float, shard: int = 0) -> BatchSimulator:
+def simulator(n: int, timestep: float, shard: int = 0, physics: Physics = LEGACY) -> BatchSimulator:
     """A cached single-threaded BatchSimulator of n simulations for shard `shard` (building one compiles a batch)."""
-    key = (n, float(timestep), shard)
+    key = (n, float(timestep), shard, physics)
     if key not in _SIMS:
-        _SIMS[key] = BatchSimulator(n, timestep=timestep, nthread=1)
+        _SIMS[key] = BatchSimulator(n, timestep=timestep, nthread=1, physics=physics)
     return _SIMS[key]
 
 
@@ -70,7 +71,7 @@ def shards(n: int, k: int) -> list[slice]:
 
 
 def run_population(P, coords, velocities, *, t_end: float, effort_window, timestep: float, nthread: int,
-                   late_from: float | None = None):
+                   late_from: float | None = None, physics: Physics = LEGACY):
     """Simulate every row of P to the end, one shard per thread (MuJoCo and our kernel release the GIL).
 
     Shards step independently, so no thread waits for another at every step; each simulation is
@@ -85,7 +86,7 @@ def run_population(P, coords, velocities, *, t_end: float, effort_window, timest
 
     def one(j_sl):
         j, sl = j_sl
-        sim = simulator(sl.stop - sl.start, timestep, j)
+        sim = simulator(sl.stop - sl.start, timestep, j, physics)
         sim.reset(P[sl], C[sl], V[sl], t_end=t_end, effort_window=effort_window, record_dt=None)
         if late_from is None:
             return sim.run(), None
@@ -120,7 +121,7 @@ def evaluate_batch(params, preset: Preset, *, duration: float | None = None, tim
     res, late = run_population(P, preset.qpos_si() if coords is None else coords,
                                preset.qvel_si() if velocities is None else velocities, t_end=obj.t_max,
                                effort_window=effort_window(obj.t_max), timestep=timestep,
-                               nthread=nthread or default_threads(), late_from=late_from)
+                               nthread=nthread or default_threads(), late_from=late_from, physics=preset.physics)
     j, jv, ja = cost_terms(res.distance, res.t_sim, res.effort, obj)
     return Evaluation(np.atleast_1d(j), np.atleast_1d(jv), np.atleast_1d(ja), res.distance, res.t_sim, res.effort,
                       res.status, late)

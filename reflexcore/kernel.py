@@ -73,7 +73,8 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
                 lmt, com, qpos, qvel, ctrl, qfrc, xipos, sens, seg_x_end,
                 L, vel, act, force, u, mus, params, histL, histF, net, c_idx, dsteps,
                 lim_idx, lim_tab, idx, rec_every, rec_i, rec,
-                modes, geom_xpos, xanchor, xaxis, Mcsr, sphere_geom, chain, dof_hinge, m_csr, ctab, cforce, work):
+                modes, geom_xpos, xanchor, xaxis, qacc, Mcsr, sphere_geom, chain, dof_hinge, m_csr, ctab, cforce,
+                qfrc_contact, work):
     """Advance muscles/controller of every running simulation by one step, one simulation after the other.
 
     Releases the GIL, so that shards of a population can run on their own threads (reflexcore.evaluate).
@@ -86,7 +87,8 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
     modes: (contact code, activation code). Hunt-Crossley contact (reflexcore.contact.implicit_forces)
     reads geom_xpos, xanchor, xaxis and the mass matrix Mcsr of each simulation; sphere_geom, chain and
     dof_hinge index the spheres and their dofs, m_csr (3, ...) MuJoCo's M_rowadr, M_rownnz, M_colind
-    (padded), ctab the six constants then the radius; cforce (N, 4, 2) receives each sphere's (x, z) force.
+    (padded), ctab the six constants then the radius; cforce (N, 4, 2) receives each sphere's (x, z) force,
+    qfrc_contact (N, nv) the contact's generalised force (kept for the next step), qacc MuJoCo's last qacc.
     """
     dt, t_end, eff_t0, eff_t1, fall_h = times[0], times[1], times[2], times[3], times[4]
     fmax, lopt, lslack, width = mus[0], mus[1], mus[2], mus[3]
@@ -140,8 +142,9 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
         for j in range(nv):
             qfrc[i, j] = 0.0
         if contact_mode == CONTACT_HUNT_CROSSLEY:
-            implicit_forces(geom_xpos[i], xanchor[i], xaxis[i], qvel[i], Mcsr[i], sphere_geom, chain, dof_hinge,
-                            m_csr[0], m_csr[1], m_csr[2], radius, ctab, dt, qfrc[i], cforce[i], work)
+            implicit_forces(geom_xpos[i], xanchor[i], xaxis[i], qvel[i], qacc[i], Mcsr[i], sphere_geom, chain,
+                            dof_hinge, m_csr[0], m_csr[1], m_csr[2], radius, ctab, dt, 0 if first else 1,
+                            qfrc_contact[i], qfrc[i], cforce[i], work)
         # sensory signals at k into the delay lines
         slot = k % D
         for m in range(nm):

@@ -28,6 +28,7 @@ import tomli_w
 from . import pathway
 from .names import COORDS, TRANSLATIONAL
 from .pathway import PARAM_NAMES, fmt_number, suggest
+from .physics import LEGACY, Physics, PhysicsError, physics_from_table
 from .atomic import atomic_write
 from .paths import presets_dir
 
@@ -56,7 +57,7 @@ LINEAR_VELOCITY_MAX = 10.0  # m/s
 V_TGT_MAX = 10.0  # m/s
 T_MAX_MAX = 600.0  # s
 
-TOP_FIELDS = ("name", "description", "objective", "init", "params", "meta")
+TOP_FIELDS = ("name", "description", "objective", "init", "params", "physics", "meta")
 INIT_FIELDS = ("positions", "velocities")
 OBJECTIVE_FIELDS = ("w_vel", "v_tgt", "sv", "w_act", "t_max")
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_\-]*$")
@@ -188,6 +189,7 @@ class Preset:
     init_velocities: dict[str, float]
     objective: Objective
     meta: dict = field(default_factory=dict)
+    physics: Physics = LEGACY  # what the preset was found on; a file without [physics] means LEGACY
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not _NAME_RE.match(self.name):
@@ -202,6 +204,8 @@ class Preset:
         self.init_velocities = _coords_table("init.velocities", self.init_velocities, "velocities")
         self.params = _params_vector("params", self.params)
         self.meta = dict(_table("meta", self.meta))
+        if not isinstance(self.physics, Physics):
+            raise PresetError("physics must be a reflexcore.physics.Physics")
 
     def qpos_si(self) -> np.ndarray:
         """(9,) initial coordinates in COORDS order: rad, and m for pelvis_tx/ty."""
@@ -220,7 +224,7 @@ class Preset:
         return (self.name == other.name and self.description == other.description
                 and np.array_equal(self.params, other.params)
                 and self.init_positions == other.init_positions and self.init_velocities == other.init_velocities
-                and self.objective == other.objective and self.meta == other.meta)
+                and self.objective == other.objective and self.meta == other.meta and self.physics == other.physics)
 
 
 def _objective_from_table(t: Any) -> Objective:
@@ -249,9 +253,13 @@ def preset_from_data(data: Mapping) -> Preset:
     for k in INIT_FIELDS:
         if k not in init:
             raise PresetError(f"missing field init.{k}")
+    try:
+        physics = physics_from_table(data["physics"]) if "physics" in data else LEGACY
+    except PhysicsError as e:
+        raise PresetError(str(e)) from None
     return Preset(name=name, description=description, params=data["params"],
                   init_positions=init["positions"], init_velocities=init["velocities"],
-                  objective=objective, meta=data.get("meta", {}))
+                  objective=objective, meta=data.get("meta", {}), physics=physics)
 
 
 def loads_preset(text: str, source: str = "<string>") -> Preset:
@@ -298,6 +306,8 @@ def dumps_preset(preset: Preset) -> str:
     ]
     for k, v in preset.objective.to_dict().items():
         lines.append(f"{k} = {v}" if k == "sv" else f"{k} = {_f(v)}")
+    lines += ["", "[physics]  # contact, activation dynamics and muscle start it was found on (reflexcore.physics)"]
+    lines += [f'{k} = "{v}"' for k, v in preset.physics.to_dict().items()]
     for table, values in (("positions", preset.init_positions), ("velocities", preset.init_velocities)):
         lines += ["", f"[init.{table}]"] + [f"{c} = {_f(values[c])}" for c in COORDS]
     lines += ["", "[params]"]

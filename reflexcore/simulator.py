@@ -131,9 +131,10 @@ class BatchSimulator:
         self._chain, self._hinge = sphere_chains(m)
         self._m_csr = csr_table(m)
         self.geom_xpos, self.xanchor, self.xaxis = b.bind("geom_xpos"), b.bind("xanchor"), b.bind("xaxis")
-        self.Mcsr = b.bind("M")
+        self.Mcsr, self.qacc = b.bind("M"), b.bind("qacc")
         self.cforce = np.zeros((nsim, len(lay.sphere_geom), 2))
-        self._work = np.zeros((m.nv, m.nv + 2 * len(lay.sphere_geom)))
+        self.qfrc_contact = np.zeros((nsim, m.nv))
+        self._work = np.zeros((m.nv, m.nv + 2 * len(lay.sphere_geom) + 1))
 
         self._allocated = False
 
@@ -184,6 +185,7 @@ class BatchSimulator:
         self.seg_x0 = self.xipos[:, self.seg_ids, 0].copy()
         self.seg_x_end = self.seg_x0.copy()
         self.cforce[:] = 0.0
+        self.qfrc_contact[:] = 0.0
         self._initial_activation()
 
         nsteps = int(round(self.t_end / self.dt))
@@ -236,8 +238,8 @@ class BatchSimulator:
             self.L, self.vel, self.act, self.force, self.u, self._mus, self.params, self.histL, self.histF,
             self._net, pathway.C_INDEX, self.dsteps, self._lim_idx, self.lay.limit_table, self._idx,
             self.rec_every, self.rec_i, self.rec,
-            self._modes, self.geom_xpos, self.xanchor, self.xaxis, self.Mcsr, self.lay.sphere_geom, self._chain,
-            self._hinge, self._m_csr, self._ctab, self.cforce, self._work)
+            self._modes, self.geom_xpos, self.xanchor, self.xaxis, self.qacc, self.Mcsr, self.lay.sphere_geom, self._chain,
+            self._hinge, self._m_csr, self._ctab, self.cforce, self.qfrc_contact, self._work)
 
     def step(self, nstep: int = 1) -> int:
         """Advance every running simulation by up to nstep steps; returns how many still run."""

@@ -432,3 +432,56 @@ def test_simulate_isolated_default_params():
     t = np.arange(101) * 1e-3
     r = m.simulate_isolated("soleus_r", t, np.full(101, L0[7]), np.full(101, 0.3))
     assert np.all(np.isfinite(r["tendon_force"])) and r["norm_force"][-1] > 0.1
+
+
+# ---- Hyfydy activation dynamics ------------------------------------------------------------------
+@pytest.mark.parametrize("a0,u", [(0.01, 1.0), (0.01, 0.3), (1.0, 0.01), (0.6, 0.2)])
+def test_hyfydy_activation_matches_closed_form_step(a0, u):
+    """A step in u: da/dt = (u - a)(c1 u + c2) has a(t) = u + (a0 - u) exp(-(c1 u + c2) t), both directions."""
+    c2 = 25.0
+    c1 = 100.0 - c2
+    dt, a, t = 1e-3, a0, 0.0
+    for _ in range(200):
+        a, t = m.activation_step_hyfydy(a, u, dt), t + dt
+        assert a == pytest.approx(u + (a0 - u) * np.exp(-(c1 * u + c2) * t), rel=1e-12)
+
+
+def test_hyfydy_rates_are_the_papers_time_constants():
+    """Full excitation rises at 100 /s (0.01 s), silence decays at ~25 /s (0.04 s); OpenSim's differs near a = 0.01."""
+    dt = 1e-4
+    rise = m.activation_step_hyfydy(0.01, 1.0, dt)
+    assert (rise - 0.01) / dt / (1.0 - 0.01) == pytest.approx(100.0, rel=0.01)
+    fall = m.activation_step_hyfydy(0.5, 0.01, dt)
+    assert (0.5 - fall) / dt / (0.5 - 0.01) == pytest.approx(25.0 + 75.0 * 0.01, rel=0.01)
+    # OpenSim's form at a = 0.01 activates about twice as fast: tau = 0.01 (0.5 + 1.5 a)
+    opensim_rise = m.activation_step(0.01, 1.0, dt)
+    assert 1.8 < (opensim_rise - 0.01) / (rise - 0.01) < 2.2
+
+
+def test_hyfydy_activation_against_ode_solver_for_varying_excitation():
+    """u(t) a 5 Hz sine: the per-step exact update converges to scipy's solution at first order."""
+    from scipy.integrate import solve_ivp
+    u = lambda t: 0.5 + 0.45 * np.sin(2 * np.pi * 5 * t)
+    ref = solve_ivp(lambda t, a: (u(t) - a) * (75.0 * u(t) + 25.0), (0, 0.4), [0.01], rtol=1e-11, atol=1e-12,
+                    dense_output=True)
+    errs = []
+    for dt in (2e-3, 1e-3):
+        a, t, err = 0.01, 0.0, 0.0
+        for _ in range(int(round(0.4 / dt))):
+            a = m.activation_step_hyfydy(a, u(t), dt)
+            t += dt
+            err = max(err, abs(a - ref.sol(t)[0]))
+        errs.append(err)
+    assert errs[1] < 0.02 and 1.7 < errs[0] / errs[1] < 2.3
+
+
+def test_simulate_isolated_selects_activation_dynamics():
+    t = np.linspace(0, 0.2, 201)
+    lmt = np.full(t.size, 0.30)
+    u = np.where(t > 0, 1.0, 0.01)  # a(0) = 0.01, full excitation held from the first step on
+    hy = m.simulate_isolated("soleus_r", t, lmt, u, params=P)
+    os_ = m.simulate_isolated("soleus_r", t, lmt, u, params=P, activation="opensim")
+    assert hy["activation"][21] == pytest.approx(1 - 0.99 * np.exp(-100 * 0.02), rel=1e-9)
+    assert os_["activation"][21] != pytest.approx(hy["activation"][21], rel=1e-3)
+    with pytest.raises(ValueError, match="activation = 'fast' unknown"):
+        m.simulate_isolated("soleus_r", t, lmt, u, params=P, activation="fast")

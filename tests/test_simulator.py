@@ -138,3 +138,33 @@ def test_bad_inputs_are_rejected(preset):
         sim.reset(preset.params, preset.qpos_si(), preset.qvel_si(), t_end=-1.0)
     with pytest.raises(ValueError, match="finite"):
         sim.reset(preset.params, np.full(9, np.nan), preset.qvel_si(), t_end=1.0)
+
+
+def test_controller_start_sets_activations_from_the_first_output(preset):
+    """SCONE's start: with every gain zero the controller's output is its offsets c, so a(0) = clip(c)."""
+    from reflexcore.physics import PAPER
+    rng = np.random.default_rng(5)
+    p = np.zeros(pathway.N_PARAMS)
+    c = rng.uniform(-0.3, 0.9, size=len(pathway.C_INDEX))
+    p[pathway.C_INDEX] = c
+    sim = BatchSimulator(1, nthread=1, physics=PAPER)
+    sim.reset(p, preset.qpos_si(), preset.qvel_si(), t_end=0.1, record_dt=None)
+    expected = np.clip(np.concatenate([c, c]), 0.01, 1.0)
+    assert np.allclose(sim.act[0], expected, atol=1e-12)
+    relaxed = BatchSimulator(1, nthread=1)
+    relaxed.reset(p, preset.qpos_si(), preset.qvel_si(), t_end=0.1, record_dt=None)
+    assert np.all(relaxed.act[0] == 0.01)
+
+
+def test_controller_start_converges_with_the_step():
+    """The first 0.1 s from SCONE's start (walk_fwd, paper's physics) at 1 ms against 0.25 ms: no impulsive start."""
+    from reflexcore.names import TRANSLATIONAL
+    from reflexcore.physics import PAPER
+    p = load_preset("walk_fwd")
+    runs = [simulate(p.params, p.qpos_si(), p.qvel_si(), 0.1, timestep=dt, physics=PAPER, record_dt=0.005)
+            for dt in (0.001, 0.00025)]
+    ang = [i for i, c in enumerate(COORDS) if c not in TRANSLATIONAL]
+    n = min(len(r.time) for r in runs)
+    assert np.degrees(np.abs(runs[0].coords[:n, ang] - runs[1].coords[:n, ang])).max() < 0.5
+    assert np.abs(runs[0].force[:n] - runs[1].force[:n]).max() < 0.03
+    assert np.abs(runs[0].activation[:n] - runs[1].activation[:n]).max() < 0.03
