@@ -78,6 +78,8 @@ def add_bench(sub) -> None:
     p.add_argument("--steps", type=int, default=400, help="steps per timing window")
     p.add_argument("--repeats", type=int, default=5, help="timings per measurement (the fastest is kept)")
     p.add_argument("--no-generation", action="store_true", help="skip the CMA-ES generation timing")
+    p.add_argument("--contact", choices=("both", "mujoco", "hunt_crossley"), default="both",
+                   help="which contact to time (both: side by side in one run, with their ratios)")
     p.set_defaults(func=run_bench)
 
 
@@ -92,6 +94,7 @@ def run_bench(args) -> int:
         raise CliError(f"--threads = {args.threads} must be >= 1")
     res = bench(args.preset, timestep=args.timestep or DEFAULT_TIMESTEP, batch_size=args.batch_size,
                 threads=args.threads, steps=args.steps, repeats=args.repeats, generation=not args.no_generation,
+                contacts=("mujoco", "hunt_crossley") if args.contact == "both" else (args.contact,),
                 progress=lambda m: print(f"bench: {m} ...", file=sys.stderr))
     if args.json:
         text = json.dumps(res)
@@ -101,8 +104,12 @@ def run_bench(args) -> int:
             with open(args.json, "w") as fh:
                 fh.write(text + "\n")
     if args.json != "-":
-        for k, v in res.items():
-            print(f"{k:30s} {v}")
+        print(f"{'preset':44s} {res['preset']}\n{'timestep':44s} {res['timestep']}")
+        for contact, block in res["contacts"].items():
+            for k, v in block.items():
+                print(f"{contact + '.' + k:44s} {v}")
+        for k, v in res.get("ratios", {}).items():
+            print(f"{k:44s} {v}")
     return 0
 
 

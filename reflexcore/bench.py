@@ -5,11 +5,13 @@ Each timing repeats a fixed window of steps from the preset's initial state and 
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import mujoco
 import numpy as np
 
+from .physics import LEGACY, PAPER, Physics
 from .preset import Preset, load_preset
 from .simulator import DEFAULT_TIMESTEP, BatchSimulator, default_threads
 
@@ -23,9 +25,10 @@ def _perturbed(params: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
 
 
 def bare_us_per_step(preset: Preset, timestep: float, steps: int, repeats: int) -> float:
-    """The floor (us/step): one MjData stepped by mj_step replaying the actuator forces and limit
-    torques that the full simulation computed, so MuJoCo visits the same states with our work off."""
-    sim = BatchSimulator(1, timestep=timestep, nthread=1)
+    """The floor (us/step): one MjData stepped by mj_step replaying the actuator forces, limit torques
+    (and Hunt-Crossley forces) that the full simulation computed, so MuJoCo visits the same states
+    with our work off (and its collision off on the Hunt-Crossley contact)."""
+    sim = BatchSimulator(1, timestep=timestep, nthread=1, physics=preset.physics)
     sim.reset(preset.params, preset.qpos_si(), preset.qvel_si(), t_end=steps * timestep * 2, record_dt=None)
     model = sim.model
     start = sim.batch.get_data(0)
@@ -52,7 +55,7 @@ def bare_us_per_step(preset: Preset, timestep: float, steps: int, repeats: int) 
 
 def full_us_per_step(preset: Preset, timestep: float, steps: int, repeats: int) -> float:
     """Wall time (us) per step of one simulation with muscles and controller on."""
-    sim = BatchSimulator(1, timestep=timestep, nthread=1)
+    sim = BatchSimulator(1, timestep=timestep, nthread=1, physics=preset.physics)
     best = np.inf
     for _ in range(repeats):
         sim.reset(preset.params, preset.qpos_si(), preset.qvel_si(), t_end=steps * timestep, record_dt=None)
@@ -71,7 +74,7 @@ def batch_us_per_sim_step(P, preset: Preset, timestep: float, steps: int, repeat
     for _ in range(repeats):
         t0 = time.perf_counter()
         res, _ = run_population(P, preset.qpos_si(), preset.qvel_si(), t_end=t_end, effort_window=effort_window(t_end),
-                                timestep=timestep, nthread=threads)
+                                timestep=timestep, nthread=threads, physics=preset.physics)
         wall = time.perf_counter() - t0
         sim_steps = float(np.sum(np.round(res.t_sim / timestep)))
         best = min(best, wall / sim_steps * 1e6)
@@ -80,26 +83,53 @@ def batch_us_per_sim_step(P, preset: Preset, timestep: float, steps: int, repeat
 
 def run_bench(preset: str | Preset = "walk_fwd", *, timestep: float = DEFAULT_TIMESTEP, batch_size: int = 64,
               threads: int | None = None, steps: int = 400, repeats: int = 5, generation: bool = True,
-              progress=None) -> dict:
-    """Measure and return the benchmark dictionary (see README, 'Benchmark')."""
+              contacts=("mujoco", "hunt_crossley"), progress=None) -> dict:
+    """Measure and return the benchmark dictionary (see README, 'Benchmark'): one block per contact.
+
+    The preset's parameters and initial state run on each contact (mujoco: the old physics, mujoco +
+    OpenSim activation + relaxed start; hunt_crossley: the paper's), one after the other in this call,
+    so their ratios are comparable; `ratios` gives hunt_crossley against mujoco."""
     preset = load_preset(preset) if isinstance(preset, str) else preset
+    out = {"preset": preset.name, "timestep": timestep, "contacts": {}}
+    for name in contacts:
+        physics = {"mujoco": LEGACY, "hunt_crossley": PAPER}.get(name)
+        if physics is None:
+            raise ValueError(f"contact = {name!r} unknown: one of mujoco, hunt_crossley")
+        out["contacts"][name] = bench_physics(dataclasses.replace(preset, physics=physics), timestep=timestep,
+                                              batch_size=batch_size, threads=threads, steps=steps, repeats=repeats,
+                                              generation=generation, progress=progress)
+    c = out["contacts"]
+    if "mujoco" in c and "hunt_crossley" in c:
+        m, h = c["mujoco"], c["hunt_crossley"]
+        out["ratios"] = {
+            "bare_step_hunt_crossley_to_mujoco": round(h["bare_us_per_step"] / m["bare_us_per_step"], 3),
+            "full_step_hunt_crossley_to_mujoco": round(h["full_us_per_step"] / m["full_us_per_step"], 3),
+            "batch_rate_per_core_hunt_crossley_to_mujoco": round(m["batch_core_us_per_sim_step"]
+                                                                 / h["batch_core_us_per_sim_step"], 3),
+        }
+    return out
+
+
+def bench_physics(preset: Preset, *, timestep: float, batch_size: int, threads: int | None, steps: int,
+                  repeats: int, generation: bool, progress=None) -> dict:
+    """The benchmark of one physics (the preset's): bare step, full step, batch rate, a generation."""
     threads = threads or default_threads()
     say = progress or (lambda msg: None)
+    tag = preset.physics.contact
     # warm up the compiled kernels
-    BatchSimulator(1, timestep=timestep, nthread=1).reset(preset.params, preset.qpos_si(), preset.qvel_si(),
-                                                           t_end=0.01, record_dt=None)
-    say("bare MuJoCo step")
+    BatchSimulator(1, timestep=timestep, nthread=1, physics=preset.physics).reset(
+        preset.params, preset.qpos_si(), preset.qvel_si(), t_end=0.01, record_dt=None)
+    say(f"{tag}: bare MuJoCo step")
     bare = bare_us_per_step(preset, timestep, steps, repeats)
-    say("one simulation, muscles on")
+    say(f"{tag}: one simulation, muscles on")
     full = full_us_per_step(preset, timestep, steps, repeats)
     threads = min(threads, batch_size)
-    say(f"batch of {batch_size} on {threads} threads")
+    say(f"{tag}: batch of {batch_size} on {threads} threads")
     P = _perturbed(preset.params, batch_size)
     batch_us = batch_us_per_sim_step(P, preset, timestep, steps, repeats, threads)
     core_us = batch_us * threads
     out = {
-        "preset": preset.name,
-        "timestep": timestep,
+        "physics": preset.physics.to_dict(),
         "steps_per_timing": steps,
         "bare_us_per_step": round(bare, 3),
         "full_us_per_step": round(full, 3),
@@ -111,7 +141,7 @@ def run_bench(preset: str | Preset = "walk_fwd", *, timestep: float = DEFAULT_TI
         "realtime_factor_per_core": round(timestep / (core_us * 1e-6), 2),
     }
     if generation:
-        say("one CMA-ES generation (popsize 16, 10 s simulations)")
+        say(f"{tag}: one CMA-ES generation (popsize 16, 10 s simulations)")
         out.update(generation_bench(preset, timestep=timestep, threads=threads))
     return out
 

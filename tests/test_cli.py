@@ -98,9 +98,16 @@ def test_bad_toml_names_the_line(tmp_path):
 def test_bench_json(tmp_path):
     out = tmp_path / "bench.json"
     cli("bench", "--batch-size", "4", "--steps", "50", "--repeats", "1", "--no-generation", "--json", str(out))
-    b = json.loads(out.read_text())
-    for key in ("timestep", "bare_us_per_step", "full_us_per_step", "batch_size", "batch_threads",
-                "batch_us_per_sim_step", "realtime_factor_per_core"):
-        assert key in b and b[key] > 0
-    assert b["batch_size"] == 4
-    assert b["realtime_factor_per_core"] == pytest.approx(b["timestep"] / (b["batch_us_per_sim_step"] * b["batch_threads"] * 1e-6), rel=0.02)
+    res = json.loads(out.read_text())
+    assert set(res["contacts"]) == {"mujoco", "hunt_crossley"}
+    for contact, b in res["contacts"].items():
+        assert b["physics"]["contact"] == contact
+        for key in ("bare_us_per_step", "full_us_per_step", "batch_size", "batch_threads",
+                    "batch_us_per_sim_step", "realtime_factor_per_core"):
+            assert key in b and b[key] > 0
+        assert b["batch_size"] == 4
+        assert b["realtime_factor_per_core"] == pytest.approx(
+            res["timestep"] / (b["batch_us_per_sim_step"] * b["batch_threads"] * 1e-6), rel=0.02)
+    r = res["ratios"]
+    assert r["bare_step_hunt_crossley_to_mujoco"] == pytest.approx(
+        res["contacts"]["hunt_crossley"]["bare_us_per_step"] / res["contacts"]["mujoco"]["bare_us_per_step"], rel=0.01)

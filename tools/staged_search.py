@@ -58,7 +58,7 @@ def good_enough(preset, params, t_max: float, fraction: float, stride: bool = Fa
     `reflexgait simulate` reports and the gait rows test)."""
     obj = preset.objective
     if stride:  # one recorded run gives both the outcome and the strides
-        r = simulate(params, preset.qpos_si(), preset.qvel_si(), t_max)
+        r = simulate(params, preset.qpos_si(), preset.qvel_si(), t_max, physics=preset.physics)
         t_sim, j = float(r.t_sim), float(cost_terms(r.distance, r.t_sim, r.effort, obj)[0])
         v = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell).mean_velocity
         v = v if np.isfinite(v) else 0.0
@@ -136,7 +136,7 @@ def stability_shaped(preset, base_score, weight: float, nthread: int, horizon: f
     def score(P, ev):
         n = P.shape[0]
         if n not in sims:
-            sims[n] = BatchSimulator(2 * n, nthread=nthread)
+            sims[n] = BatchSimulator(2 * n, nthread=nthread, physics=preset.physics)
         seeds = stability.probe_seeds(P)
         tws = [stability.twin_growth(sims[n], P, preset.qpos_si(), preset.qvel_si(), h, seed=(seeds + j) % 2**32)
                for j in range(probes)]
