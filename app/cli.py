@@ -37,7 +37,23 @@ def add_simulate(sub) -> None:
     p.add_argument("--csv", metavar="FILE", help="write the signals every 10 ms as CSV")
     p.add_argument("--rrd", metavar="FILE", help="write a Rerun recording (.rrd)")
     p.add_argument("--timestep", type=_positive("--timestep", 0, 0.01), help="physics time step (s)")
+    add_physics_options(p, "default: the preset's")
     p.set_defaults(func=run_simulate)
+
+
+def add_physics_options(p, default_text: str) -> None:
+    """--contact, --activation, --start: the physics to run on (reflexcore.physics)."""
+    from reflexcore.physics import FIELDS
+    for name, choices in FIELDS.items():
+        p.add_argument(f"--{name}", choices=choices, default=None, help=f"{name} ({default_text})")
+
+
+def physics_of(args, base):
+    """The Physics `base` with the --contact/--activation/--start given on the command line."""
+    import dataclasses
+
+    from reflexcore.physics import FIELDS
+    return dataclasses.replace(base, **{k: getattr(args, k) for k in FIELDS if getattr(args, k, None) is not None})
 
 
 def run_simulate(args) -> int:
@@ -49,7 +65,8 @@ def run_simulate(args) -> int:
 
     preset = load_preset(args.preset)
     obj = preset.objective if args.duration is None else dataclasses.replace(preset.objective, t_max=args.duration)
-    r = simulate(preset.params, preset.qpos_si(), preset.qvel_si(), obj.t_max, timestep=args.timestep or DEFAULT_TIMESTEP)
+    r = simulate(preset.params, preset.qpos_si(), preset.qvel_si(), obj.t_max, timestep=args.timestep or DEFAULT_TIMESTEP,
+                 physics=physics_of(args, preset.physics))
     s = {"preset": preset.name, **summarize(r, obj)}
     if args.csv:
         from .export import write_csv

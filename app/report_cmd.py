@@ -86,7 +86,7 @@ def run(args) -> int:
         p = load_preset(name)
         import dataclasses
         obj = p.objective if args.duration is None else dataclasses.replace(p.objective, t_max=args.duration)
-        r = simulate(p.params, p.qpos_si(), p.qvel_si(), obj.t_max)
+        r = simulate(p.params, p.qpos_si(), p.qvel_si(), obj.t_max, physics=p.physics)
         s = summarize(r, obj)
         s["figure"] = str(figure(p.name, r, s, out))
         rows.append((p.name, s))

@@ -206,6 +206,11 @@ def _gauss_solve(A, b, n):
 THETA = 1.0
 
 
+def work_array(nv: int) -> np.ndarray:
+    """Scratch of implicit_forces for a model with nv dofs."""
+    return np.zeros((max(nv, NROW), nv + NROW + 1 + 3 * NROW + 4))
+
+
 @njit(cache=True, nogil=True)
 def implicit_forces(geom_xpos, xanchor, xaxis, qvel, qacc, Mcsr, sphere_geom, chain, dof_hinge,
                     rowadr, rownnz, colind, radius, tab, dt, use_acc, qfrc_prev, qfrc, cforce, work):
@@ -213,101 +218,112 @@ def implicit_forces(geom_xpos, xanchor, xaxis, qvel, qacc, Mcsr, sphere_geom, ch
 
     Linearly implicit: each force is taken at the end of the step, F = F_el + theta dt K v_new - S v_new
     (K: the Hertz stiffness -1.5 F_el / d on the normal, S: the dampers of the module docstring), with the
-    contact points' velocity v_new = v + dt (A F + b), A = J M^-1 J^T. b is the points' acceleration by
-    every other force, taken from the last step (J (qacc - M^-1 qfrc_prev), use_acc = 1; 0 on the first
-    step): so a body at rest keeps exactly F(v = 0) and a steady creep is the friction law's.
+    contact points' velocity v_new = v + dt (A F + b), A = J M^-1 J^T over the touching spheres. b is the
+    points' acceleration by every other force, taken from the last step (J (qacc - M^-1 qfrc_prev),
+    use_acc = 1; 0 on the first step): so a body at rest keeps exactly F(v = 0) and a steady creep is
+    the friction law's.
     geom_xpos (ngeom, 3), xanchor/xaxis (njnt, 3) (one dof per joint), qvel, qacc (nv,), Mcsr: MuJoCo's M;
     sphere_geom (4,); chain (4, nv): 1 where the dof moves the sphere; dof_hinge (nv,): 1 hinge, 0 slide.
     qfrc_prev (nv,): this contact's generalised force of the last step. cforce (4, 2): the force (x, z) on
-    each sphere's foot (N). work: (nv, nv + 2 NROW + 1) scratch.
+    each sphere's foot (N). work: work_array(nv) scratch.
     Each contact point is the middle of the overlap, (x, y, -d/2) for a sphere centre at height R - d.
     """
     nv = qvel.shape[0]
-    J = np.zeros((NROW, nv))
-    rhs = np.zeros(NROW)
-    vel = np.zeros(NROW)
-    E = np.zeros(NROW)  # diagonal of theta dt K - S (N s/m, <= 0)
-    active = 0
+    c0 = nv + NROW + 1
+    Mf = work[:nv, :nv]
+    X = work[:nv, nv:c0]               # M^-1 [J^T, qfrc_prev]
+    JT = work[:nv, c0:c0 + NROW]       # J^T of the touching spheres' rows
+    A = work[:NROW, c0 + NROW:c0 + 2 * NROW]
+    S = work[:NROW, c0 + 2 * NROW:c0 + 3 * NROW]
+    rhs = work[:NROW, c0 + 3 * NROW]
+    vel = work[:NROW, c0 + 3 * NROW + 1]
+    E = work[:NROW, c0 + 3 * NROW + 2]  # diagonal of theta dt K - S (N s/m, <= 0)
+    who = work[:NROW, c0 + 3 * NROW + 3]  # sphere of each touching pair of rows
+    na = 0
     for s in range(N_SPHERES):
-        cx, cy, cz = geom_xpos[sphere_geom[s], 0], geom_xpos[sphere_geom[s], 1], geom_xpos[sphere_geom[s], 2]
-        depth = radius - cz
         cforce[s, 0] = 0.0
         cforce[s, 1] = 0.0
+        g = sphere_geom[s]
+        cx, cy, cz = geom_xpos[g, 0], geom_xpos[g, 1], geom_xpos[g, 2]
+        depth = radius - cz
         if depth <= 0.0:
             continue
         pz = -0.5 * depth
         vx = 0.0
         vz = 0.0
+        rx_, rz_ = 2 * na, 2 * na + 1
         for j in range(nv):
-            if chain[s, j] == 0:
-                continue
-            if dof_hinge[j]:
-                rx, ry, rz = cx - xanchor[j, 0], cy - xanchor[j, 1], pz - xanchor[j, 2]
-                ax, ay, az = xaxis[j, 0], xaxis[j, 1], xaxis[j, 2]
-                jx = ay * rz - az * ry
-                jz = ax * ry - ay * rx
-            else:
-                jx, jz = xaxis[j, 0], xaxis[j, 2]
-            J[2 * s, j] = jx
-            J[2 * s + 1, j] = jz
+            jx = 0.0
+            jz = 0.0
+            if chain[s, j] != 0:
+                if dof_hinge[j]:
+                    rx, ry, rz = cx - xanchor[j, 0], cy - xanchor[j, 1], pz - xanchor[j, 2]
+                    ax, ay, az = xaxis[j, 0], xaxis[j, 1], xaxis[j, 2]
+                    jx = ay * rz - az * ry
+                    jz = ax * ry - ay * rx
+                else:
+                    jx, jz = xaxis[j, 0], xaxis[j, 2]
+            JT[j, rx_] = jx
+            JT[j, rz_] = jz
             vx += jx * qvel[j]
             vz += jz * qvel[j]
         fn, fh, dfn = normal_force(depth, -vz, radius, tab)
         if fn <= 0.0:
             continue
-        active += 1
         mu, mu_per_v = friction_coefficient(abs(vx), tab)
-        vel[2 * s] = vx
-        vel[2 * s + 1] = vz
-        rhs[2 * s + 1] = fh
-        E[2 * s] = -mu_per_v * fn                               # friction's secant coefficient
-        E[2 * s + 1] = -dfn - THETA * dt * 1.5 * fh / depth     # normal damping and Hertz stiffness
-    if active == 0:
+        vel[rx_] = vx
+        vel[rz_] = vz
+        rhs[rx_] = 0.0
+        rhs[rz_] = fh
+        E[rx_] = -mu_per_v * fn                                  # friction's secant coefficient
+        E[rz_] = -dfn - THETA * dt * 1.5 * fh / depth            # normal damping and Hertz stiffness
+        who[na] = s
+        na += 1
+    if na == 0:
         for j in range(nv):
             qfrc_prev[j] = 0.0
         return 0
+    nr = 2 * na
     # A = J M^-1 J^T and M^-1 qfrc_prev
-    Mf = work[:, :nv]
-    X = work[:, nv:nv + NROW + 1]
     for i in range(nv):
         for j in range(nv):
             Mf[i, j] = 0.0
-        for r in range(NROW):
-            X[i, r] = J[r, i]
-        X[i, NROW] = qfrc_prev[i]
+        for r in range(nr):
+            X[i, r] = JT[i, r]
+        X[i, nr] = qfrc_prev[i]
     _dense_mass(Mcsr, rowadr, rownnz, colind, nv, Mf)
-    _cholesky_solve(Mf, X, nv, NROW + 1)
-    A = np.zeros((NROW, NROW))
-    for r in range(NROW):
-        for c in range(NROW):
+    _cholesky_solve(Mf, X, nv, nr + 1)
+    for r in range(nr):
+        for c in range(nr):
             s_ = 0.0
             for k in range(nv):
-                s_ += J[r, k] * X[k, c]
+                s_ += JT[k, r] * X[k, c]
             A[r, c] = s_
     # (I - dt E A) F = F_el + E (v + dt b)
-    S = np.zeros((NROW, NROW))
-    for r in range(NROW):
+    for r in range(nr):
         b = 0.0
         if use_acc:
             for k in range(nv):
-                b += J[r, k] * (qacc[k] - X[k, NROW])
+                b += JT[k, r] * (qacc[k] - X[k, nr])
         rhs[r] += E[r] * (vel[r] + dt * b)
-        for c in range(NROW):
+        for c in range(nr):
             S[r, c] = (1.0 if r == c else 0.0) - dt * E[r] * A[r, c]
-    _gauss_solve(S, rhs, NROW)
+    _gauss_solve(S, rhs, nr)
     for j in range(nv):
         qfrc_prev[j] = 0.0
-    for s in range(N_SPHERES):
-        fz = rhs[2 * s + 1]
+    for a in range(na):
+        s = int(who[a])
+        fx = rhs[2 * a]
+        fz = rhs[2 * a + 1]
         if fz < 0.0:
             fz = 0.0
-        cforce[s, 0] = rhs[2 * s]
+        cforce[s, 0] = fx
         cforce[s, 1] = fz
         for j in range(nv):
-            g = J[2 * s, j] * rhs[2 * s] + J[2 * s + 1, j] * fz
-            qfrc[j] += g
-            qfrc_prev[j] += g
-    return active
+            g_ = JT[j, 2 * a] * fx + JT[j, 2 * a + 1] * fz
+            qfrc[j] += g_
+            qfrc_prev[j] += g_
+    return na
 
 
 def csr_table(model) -> np.ndarray:
@@ -325,7 +341,7 @@ def add_forces(model, data, sphere_geom, chain, hinge, params: ContactParams, qf
     before the first step). qfrc_prev (nv,): the contact's generalised force of the last call, updated
     in place. Returns (4, 2): each sphere's (x, z) force on the foot (N)."""
     cforce = np.zeros((N_SPHERES, 2))
-    work = np.zeros((model.nv, model.nv + NROW + 1))
+    work = work_array(model.nv)
     implicit_forces(data.geom_xpos, data.xanchor, data.xaxis, data.qvel, data.qacc, data.M,
                     np.asarray(sphere_geom, np.int64), np.asarray(chain, np.int64), np.asarray(hinge, np.int64),
                     *csr_table(model), params.radius, params.table(), float(model.opt.timestep), int(not first),

@@ -13,7 +13,7 @@ import numpy as np
 from mujoco import batch as mjbatch
 
 from . import kernel, pathway
-from .contact import csr_table
+from .contact import csr_table, work_array
 from .model import (Layout, contact_params, coords_to_qpos, ground_corrected, layout, load_model, muscle_params,
                     sphere_chains)
 from .muscle import A_MIN, activation_code, curves_tendon, equilibrate_batch
@@ -134,7 +134,7 @@ class BatchSimulator:
         self.Mcsr, self.qacc = b.bind("M"), b.bind("qacc")
         self.cforce = np.zeros((nsim, len(lay.sphere_geom), 2))
         self.qfrc_contact = np.zeros((nsim, m.nv))
-        self._work = np.zeros((m.nv, m.nv + 2 * len(lay.sphere_geom) + 1))
+        self._work = work_array(m.nv)
 
         self._allocated = False
 

@@ -29,6 +29,7 @@ def summarize(r: Rollout, objective: Objective) -> dict:
     j, j_vel, j_act = cost_terms(r.distance, r.t_sim, r.effort, objective)
     g = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell)
     out = {
+        "physics": r.physics.to_dict(),
         "status": r.status,
         "fell": bool(r.fell),
         "diverged": bool(r.diverged),
