@@ -1,0 +1,65 @@
+"""Physics selection: presets name their contact, activation and start; bad names are refused by field."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+
+import pytest
+
+from reflexcore.physics import LEGACY, PAPER, Physics, PhysicsError
+from reflexcore.preset import PresetError, dumps_preset, load_preset, loads_preset
+
+
+def preset_text(physics_table: str) -> str:
+    text = dumps_preset(load_preset("walk_fwd"))
+    start = text.index("[physics]")
+    end = text.index("[init.positions]")
+    return text[:start] + physics_table + "\n" + text[end:]
+
+
+def test_shipped_presets_name_the_physics_they_were_found_on():
+    assert load_preset("walk_fwd").physics == LEGACY
+    assert "[physics]" in (load_preset.__globals__["preset_path"]("walk_fwd")).read_text()
+
+
+def test_physics_round_trips_and_defaults():
+    p = dataclasses.replace(load_preset("walk_fwd"), physics=PAPER)
+    q = loads_preset(dumps_preset(p))
+    assert q.physics == PAPER and q == p
+    no_table = preset_text("")
+    assert loads_preset(no_table).physics == LEGACY          # presets written before the table existed
+    partial = loads_preset(preset_text('[physics]\ncontact = "mujoco"\n'))
+    assert partial.physics == Physics(contact="mujoco")      # missing keys are the paper's
+
+
+@pytest.mark.parametrize("table,field", [
+    ('[physics]\ncontact = "ode"\n', "physics.contact = 'ode' unknown: one of hunt_crossley, mujoco"),
+    ('[physics]\nactivation = 3\n', "physics.activation = 3 unknown: one of hyfydy, opensim"),
+    ('[physics]\nstart = "warm"\n', "physics.start = 'warm' unknown: one of controller, relaxed"),
+    ('[physics]\nfriction = "x"\n', "physics.friction is not a field"),
+])
+def test_bad_physics_in_a_preset_names_the_field(table, field, tmp_path):
+    with pytest.raises(PresetError, match=field.replace("(", r"\(").replace(")", r"\)")):
+        loads_preset(preset_text(table))
+    f = tmp_path / "bad.toml"
+    f.write_text(preset_text(table))
+    r = subprocess.run([sys.executable, "-m", "app", "simulate", str(f), "--duration", "0.1"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and field.split(" ")[0] in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+def test_physics_object_validates():
+    with pytest.raises(PhysicsError, match="physics.contact"):
+        Physics(contact="soft")
+
+
+def test_simulate_reports_and_overrides_the_physics():
+    cmd = [sys.executable, "-m", "app", "simulate", "walk_fwd", "--duration", "0.3", "--json"]
+    a = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout)
+    b = json.loads(subprocess.run(cmd + ["--contact", "hunt_crossley", "--activation", "hyfydy", "--start", "controller"],
+                                  capture_output=True, text=True, check=True).stdout)
+    assert a["physics"] == LEGACY.to_dict() and b["physics"] == PAPER.to_dict()
+    assert a["distance"] != b["distance"]
