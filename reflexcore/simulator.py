@@ -81,6 +81,24 @@ class BatchResult:
         return (self.status == kernel.FELL) | (self.status == kernel.DIVERGED)
 
 
+def hunt_crossley_disable_flags(model: mujoco.MjModel) -> int:
+    """MuJoCo stages the Hunt-Crossley contact leaves without work: collision (the kernel applies the
+    sphere forces), the constraint solver (no contact, equality or MuJoCo limit is left), sensors (the
+    contact sensors), and springs and dampers where the model has none (so the result is unchanged)."""
+    D = mujoco.mjtDisableBit
+    if model.neq or np.any(model.jnt_limited) or np.any(model.tendon_limited):
+        flags = int(D.mjDSBL_CONTACT)
+    else:
+        flags = int(D.mjDSBL_CONTACT | D.mjDSBL_CONSTRAINT)
+    if model.nsensor and np.all(model.sensor_type == mujoco.mjtSensor.mjSENS_CONTACT):
+        flags |= int(D.mjDSBL_SENSOR)
+    if not (np.any(model.jnt_stiffness) or np.any(model.tendon_stiffness)):
+        flags |= int(D.mjDSBL_SPRING)
+    if not (np.any(model.dof_damping) or np.any(model.tendon_damping)):
+        flags |= int(D.mjDSBL_DAMPER)
+    return flags
+
+
 class BatchSimulator:
     """N simulations of H0918v3 with our muscles and the reflex controller, stepped together."""
 
@@ -97,7 +115,7 @@ class BatchSimulator:
         self.model = model if model is not None else load_model(timestep)
         self._modes = np.array([kernel.CONTACT_CODES[physics.contact], activation_code(physics.activation)], np.int64)
         if physics.contact == "hunt_crossley":
-            self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+            self.model.opt.disableflags |= hunt_crossley_disable_flags(self.model)
         self.dt = float(self.model.opt.timestep)
         self.lay: Layout = layout(self.model)
         if not (np.array_equal(self.lay.tendon_id, np.arange(N_MUSCLES))
@@ -112,7 +130,9 @@ class BatchSimulator:
         self.qpos, self.qvel, self.ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
         self.qfrc, self.time = b.bind("qfrc_applied"), b.bind("time")
         self.lmt, self.com = b.bind("ten_length"), b.bind("subtree_com")
-        self.xipos, self.sens = b.bind("xipos"), b.bind("sensordata")
+        # the contact sensors give the GRF only on MuJoCo's contact (an unbound output costs nothing)
+        self.xipos = b.bind("xipos")
+        self.sens = b.bind("sensordata") if physics.contact == "mujoco" else np.zeros((nsim, self.model.nsensordata))
         self.dsteps = pathway.delay_steps(self.dt)
         self.D = int(self.dsteps.max()) + 1
         lay = self.lay
