@@ -21,10 +21,12 @@ CONTACT_SOLREF = "0.03 1"
 CONTACT_SOLIMP = "0.3 0.95 0.02 0.5 2"
 FRICTION = 0.9
 
-# Joint limits of the V3 .hfd (deg) with the source stiffness (Nm/rad) and damping (Nm s/rad).
-# MuJoCo's limit constraint is acceleration-based, so reflexcore applies these torques itself
-# (reflexcore.model.JOINT_LIMITS); the MJCF records the ranges unlimited for reference.
-LIMITS_DEG = {"hip": (-30.0, 120.0), "knee": (-120.0, -5.0), "ankle": (-60.0, 25.0)}
+# Joint limits of the V3 .hfd: range (deg), stiffness (Nm/rad), damping (Nm s/rad; the knee's from the
+# .hfd, hip and ankle ours). MuJoCo's limit constraint is acceleration-based, so reflexcore applies
+# these as torques itself (reflexcore.model.joint_limits): the MJCF keeps each range on its joint
+# (limited="false") and the stiffness and damping in a `limit:<coordinate>` numeric.
+LIMITS = {"hip": (-30.0, 120.0, 500.0, 5.0), "knee": (-120.0, -5.0, 114.592, 2.86479),
+          "ankle": (-60.0, 25.0, 500.0, 5.0)}
 
 VISUAL_RADIUS = {"pelvis": 0.06, "torso": 0.10, "femur": 0.045, "tibia": 0.035, "calcn": 0.025}
 
@@ -154,7 +156,7 @@ def build(bodies, muscles, spheres, contact) -> str:
         elif jt == "PinJoint":
             (coord,) = b["coords"]
             kind = coord.split("_")[0]
-            lo, hi = LIMITS_DEG[kind]
+            lo, hi, _, _ = LIMITS[kind]
             lines.append(f'{pad}  <joint name="{coord}" type="hinge" pos="{fmt(m(b["loc_child"]))}" axis="0 -1 0" '
                          f'range="{lo:g} {hi:g}" limited="false"/>')
         elif jt == "WeldJoint":
@@ -216,6 +218,10 @@ def build(bodies, muscles, spheres, contact) -> str:
     for mu in muscles:
         out.append(f'    <numeric name="muscle:{mu["name"]}" data="{mu["fmax"]:.10g} {mu["lopt"]:.10g} {mu["lslack"]:.10g} {mu["alpha"]:.10g}"/>')
     out.append(f'    <numeric name="contact:hunt_crossley" data="{hunt_crossley_numeric(contact)}"/>')
+    for name in sorted(bodies):
+        for coord in bodies[name]["coords"] if bodies[name]["joint_type"] == "PinJoint" else ():
+            _, _, k, b = LIMITS[coord.split("_")[0]]
+            out.append(f'    <numeric name="limit:{coord}" data="{k:.10g} {b:.10g}"/>')
     out.append("  </custom>")
     out.append("  <keyframe>")
     out.append('    <key name="stand" qpos="0 0.94 0  0 0 0  0 0 0"/>')

@@ -257,6 +257,12 @@
     <numeric name="muscle:soleus_l" data="3549 0.044 0.248 0.4939"/>
     <numeric name="muscle:tib_ant_l" data="1579 0.0683 0.243 0.1676"/>
     <numeric name="contact:hunt_crossley" data="1767766.953 1 0.9 0.6 0.6 0.15"/>
+    <numeric name="limit:ankle_angle_l" data="500 5"/>
+    <numeric name="limit:ankle_angle_r" data="500 5"/>
+    <numeric name="limit:hip_flexion_l" data="500 5"/>
+    <numeric name="limit:hip_flexion_r" data="500 5"/>
+    <numeric name="limit:knee_angle_l" data="114.592 2.86479"/>
+    <numeric name="limit:knee_angle_r" data="114.592 2.86479"/>
   </custom>
   <keyframe>
     <key name="stand" qpos="0 0.94 0  0 0 0  0 0 0"/>

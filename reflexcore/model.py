@@ -27,13 +27,19 @@ class JointLimit:
     damping: float    # Nm s/rad, applied only while beyond the limit
 
 
-# V3 .hfd limits and stiffness; knee damping from the .hfd; hip/ankle damping is our stand-in.
-_LIMITS = {"hip_flexion": (-30, 120, 500.0, 5.0), "knee_angle": (-120, -5, 114.592, 2.86479),
-           "ankle_angle": (-60, 25, 500.0, 5.0)}
-JOINT_LIMITS: tuple[JointLimit, ...] = tuple(
-    JointLimit(f"{j}_{s}", np.deg2rad(lo), np.deg2rad(hi), k, b)
-    for s in ("r", "l") for j, (lo, hi, k, b) in _LIMITS.items()
-)
+LIMITED_COORDS = tuple(f"{j}_{s}" for s in ("r", "l") for j in ("hip_flexion", "knee_angle", "ankle_angle"))
+
+
+def joint_limits(model: mujoco.MjModel) -> tuple[JointLimit, ...]:
+    """The joint limits of LIMITED_COORDS from the MJCF: each joint's range (deg, kept unlimited for
+    MuJoCo) and its `limit:<coord>` numeric (stiffness Nm/rad, damping Nm s/rad); one source."""
+    out = []
+    for c in LIMITED_COORDS:
+        lo, hi = model.jnt_range[model.joint(c).id]
+        nid = model.numeric(f"limit:{c}").id
+        k, b = model.numeric_data[model.numeric_adr[nid]:model.numeric_adr[nid] + 2]
+        out.append(JointLimit(c, float(np.deg2rad(lo)), float(np.deg2rad(hi)), float(k), float(b)))
+    return tuple(out)
 
 
 @lru_cache(maxsize=None)
@@ -63,7 +69,7 @@ class Layout:
     segment_body: np.ndarray  # (8,) body ids of SEGMENTS
     root_body: int            # pelvis: its subtree COM is the whole-body COM
     grf_adr: np.ndarray       # (2,) sensordata address of the right/left contact sensor (3 values each)
-    limit_dof: np.ndarray     # (6,) qvel address of each JOINT_LIMITS coord
+    limit_dof: np.ndarray     # (6,) qvel address of each LIMITED_COORDS coord
     limit_qpos: np.ndarray    # (6,) qpos address
     limit_table: np.ndarray   # (6, 4) lower, upper, stiffness, damping
     total_mass: float         # kg
@@ -75,7 +81,8 @@ class Layout:
 
 def layout(model: mujoco.MjModel) -> Layout:
     jid = [model.joint(c).id for c in COORDS]
-    lim_j = [model.joint(lim.coord).id for lim in JOINT_LIMITS]
+    limits = joint_limits(model)
+    lim_j = [model.joint(lim.coord).id for lim in limits]
     grf = []
     for s in ("r", "l"):
         sid = model.sensor(f"grf_{s}").id
@@ -91,7 +98,7 @@ def layout(model: mujoco.MjModel) -> Layout:
         grf_adr=np.array(grf),
         limit_dof=np.array([model.jnt_dofadr[j] for j in lim_j]),
         limit_qpos=np.array([model.jnt_qposadr[j] for j in lim_j]),
-        limit_table=np.array([[lim.lower, lim.upper, lim.stiffness, lim.damping] for lim in JOINT_LIMITS]),
+        limit_table=np.array([[lim.lower, lim.upper, lim.stiffness, lim.damping] for lim in limits]),
         total_mass=float(model.body_subtreemass[0]),
     )
 

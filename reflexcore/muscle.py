@@ -476,17 +476,10 @@ def _check_1d(name, x, n=None):
     return arr
 
 
-def _default_params() -> MuscleParams:
-    from reflexcore import model as _model
-    try:
-        return _model.muscle_params()
-    except TypeError:            # contract variant muscle_params(model)
-        return _model.muscle_params(_model.load_model())
-
-
-def simulate_isolated(name: str, t, lmt, excitation, params: MuscleParams | None = None, dt=None,
+def simulate_isolated(name: str, t, lmt, excitation, params: MuscleParams, dt=None,
                       activation: str = "hyfydy") -> dict[str, np.ndarray]:
-    """Run muscle `name` alone from static equilibrium at (lmt[0], clamp(excitation[0])).
+    """Run muscle `name` of `params` (e.g. reflexcore.model.muscle_params()) alone from static
+    equilibrium at (lmt[0], clamp(excitation[0])).
 
     activation: 'hyfydy' (the paper's engine) or 'opensim' (OpenSim's Millard2012 activation dynamics).
 
@@ -496,11 +489,6 @@ def simulate_isolated(name: str, t, lmt, excitation, params: MuscleParams | None
     time, excitation (as clamped), activation, fiber_length (m), fiber_velocity (m/s),
     norm_fiber_length, norm_fiber_velocity, pennation (rad), tendon_length (m), tendon_force (N),
     fiber_force (N, along the tendon, from the curves), norm_force (F_T/F_max)."""
-    if params is None:
-        from reflexcore.names import MUSCLES
-        if name not in MUSCLES:
-            raise ValueError(f"unknown muscle {name!r}; allowed: {', '.join(MUSCLES)}")
-        params = _default_params()
     j = params.index(name)
     mode = activation_code(activation)
     t = _check_1d("t", t)

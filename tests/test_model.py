@@ -180,3 +180,17 @@ def test_drop_bounce():
     assert 0.8 * 2368 < peak < 1.3 * 2368
     assert rebound < 0.5 * 0.5           # restitution below Hunt-Crossley's ~0.5 (dissipation 1 s/m at 0.5 m/s)
     assert -0.03 < lowest < 0             # no tunnelling through the floor
+
+
+def test_joint_limits_come_from_the_mjcf(model):
+    """Ranges and spring-dampers of the V3 .hfd (deg; Nm/rad; Nm s/rad), read from the MJCF alone."""
+    from reflexcore.model import joint_limits
+    v3 = {"hip_flexion": (-30, 120, 500.0, 5.0), "knee_angle": (-120, -5, 114.592, 2.86479),
+          "ankle_angle": (-60, 25, 500.0, 5.0)}
+    lims = joint_limits(model)
+    assert len(lims) == 6
+    for lim in lims:
+        lo, hi, k, b = v3[lim.coord[:-2]]
+        assert np.degrees([lim.lower, lim.upper]) == pytest.approx([lo, hi], abs=1e-12)
+        assert (lim.stiffness, lim.damping) == (k, b)
+    assert np.array_equal(layout(model).limit_table[:, 2], [lim.stiffness for lim in lims])

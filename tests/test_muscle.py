@@ -146,7 +146,8 @@ def test_params_properties_and_subset():
 
 def test_model_params_match_v3_table():
     """Cross-check the product's single source (the MJCF, via reflexcore.model) against the V3 table."""
-    mp = m._default_params()
+    from reflexcore.model import muscle_params
+    mp = muscle_params()
     sub = mp.subset(NAMES)
     for field, col in (("fmax", 0), ("lopt", 1), ("lslack", 2), ("alpha_opt", 3)):
         np.testing.assert_allclose(getattr(sub, field), TAB[:, col], rtol=1e-9, err_msg=field)
@@ -410,7 +411,7 @@ def test_simulate_isolated_validation():
         m.simulate_isolated("soleus", t, lmt, u, params=P)
     assert "allowed" in str(ei.value)
     with pytest.raises(ValueError, match="soleus_r"):
-        m.simulate_isolated("nonsense", t, lmt, u)  # params=None: checked against the model's names first
+        m.simulate_isolated("nonsense", t, lmt, u, params=P)
     with pytest.raises(ValueError, match="^t"):
         m.simulate_isolated("soleus_r", t[::-1], lmt, u, params=P)
     with pytest.raises(ValueError, match="^t"):
@@ -428,10 +429,13 @@ def test_simulate_isolated_validation():
         m.simulate_isolated("soleus_r", t, lmt, u, params=P, dt=-1e-3)
 
 
-def test_simulate_isolated_default_params():
+def test_simulate_isolated_with_the_models_parameters():
+    """The MJCF's muscle parameters (reflexcore.model) give the reference table's result exactly."""
+    from reflexcore.model import muscle_params
     t = np.arange(101) * 1e-3
-    r = m.simulate_isolated("soleus_r", t, np.full(101, L0[7]), np.full(101, 0.3))
-    assert np.all(np.isfinite(r["tendon_force"])) and r["norm_force"][-1] > 0.1
+    r = m.simulate_isolated("soleus_r", t, np.full(101, L0[7]), np.full(101, 0.3), params=muscle_params())
+    ref = m.simulate_isolated("soleus_r", t, np.full(101, L0[7]), np.full(101, 0.3), params=P)
+    assert np.array_equal(r["tendon_force"], ref["tendon_force"]) and r["norm_force"][-1] > 0.1
 
 
 # ---- Hyfydy activation dynamics ------------------------------------------------------------------
