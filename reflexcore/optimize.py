@@ -1,4 +1,4 @@
-"""CMA-ES over the 71 reflex parameters (PAPER.md section 5), resumable bit for bit, local or on Dask.
+"""CMA-ES over the 71 reflex parameters (Bunz et al. 2025, section 5), resumable bit for bit, local or on Dask.
 
 One generation = one `es.ask()` of `popsize` candidates, ONE `evaluate_batch` call (or, with a Dask
 scheduler, one evaluate_batch per chunk on the workers), one `es.tell()`, one checkpoint.
@@ -12,10 +12,10 @@ Choices
 - Start: candidate 0 of a fresh run's first generation is the starting mean itself (cma `inject`),
   so the best kept is never worse than the preset the run started from.
 - Randomness: cma draws its normal samples through option `randn`, which we point at a dedicated
-  `numpy.random.RandomState(seed)` (cma then never touches numpy's global RNG). The RandomState lives
-  inside the pickled CMAEvolutionStrategy, so the checkpoint carries it.
-- Determinism: every generation starts from `pickle.loads` of the state bytes saved after the
-  previous one, so an uninterrupted run and a resumed one execute exactly the same operations.
+  `numpy.random.RandomState(seed)` (cma then never touches numpy's global RNG).
+- Determinism: CMA-ES is a deterministic function of its seed and the costs it is told, so a resume
+  rebuilds its state by replaying the recorded costs (`restore_es`): an uninterrupted run and a
+  resumed one execute exactly the same operations.
   Each simulation is independent and deterministic, and the result never depends on the thread count
   or on how a generation is split into Dask chunks -- PROVIDED evaluate_batch gives each candidate the
   same numbers whatever batch it shares (tests/test_optimize.py checks this).
@@ -30,9 +30,10 @@ Choices
   Event, checked between generations); cma's numerical termination criteria (tolx, tolupsigma,
   tolconditioncov, noeffect*; reported as 'cma:<criterion>'). cma's fitness-based stops (tolfun,
   tolfunhist, tolfunrel, tolstagnation, tolflatfitness) are off: convergence is the paper's rule.
-- Checkpoint: a pickle (only load checkpoints you made yourself) of a dict, written atomically after
-  every generation; see `save_checkpoint`. Resuming checks a fingerprint of the preset (name, params,
-  initial state, objective with t_max = duration), timestep and duration, plus seed, sigma and popsize.
+- Checkpoint: JSON (reading one cannot run code), written atomically after every generation; see
+  `save_checkpoint`. Resuming checks a fingerprint of the preset (name, params, initial state,
+  objective with t_max = duration), timestep and duration, plus seed, sigma, popsize and the cma and
+  MuJoCo builds.
 """
 from __future__ import annotations
 
@@ -40,9 +41,9 @@ import csv
 import dataclasses
 import hashlib
 import io
+import json
 import math
 import os
-import pickle
 import queue as _queue
 import shlex
 import threading
@@ -63,7 +64,7 @@ from .preset import Preset
 from .simulator import DEFAULT_TIMESTEP, default_threads
 
 CHECKPOINT_FORMAT = "reflexgait-optimize-checkpoint"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2  # 2: JSON with the told costs (1 was a pickle, never read)
 SCHEDULER_TIMEOUT = 10.0  # s to reach a Dask scheduler (and to see at least one worker)
 CHUNK_RETRIES = 3         # resubmissions of a Dask chunk whose worker was lost
 MIN_CHUNK = 2              # smallest Dask chunk (candidates): a one-candidate task is mostly overhead
@@ -206,6 +207,13 @@ def _cma_identity(settings: OptimizeSettings) -> dict:
     return {"seed": int(settings.seed), "sigma": float(settings.sigma), "popsize": settings.resolved_popsize}
 
 
+def _short(v, n: int = 60) -> str:
+    """repr(v) (a string as itself), cut to n characters: messages about a file's contents stay one
+    short line."""
+    r = v if isinstance(v, str) and v.isprintable() else repr(v)
+    return r if len(r) <= n else r[:n - 3] + "..."
+
+
 def check_checkpoint(state: dict, preset: Preset, settings: OptimizeSettings, path="checkpoint") -> None:
     """CheckpointError naming the first difference between `state` and this preset/settings.
 
@@ -215,23 +223,23 @@ def check_checkpoint(state: dict, preset: Preset, settings: OptimizeSettings, pa
     fp = fingerprint(preset, settings)
     for k in [*fp, *(k for k in state["fingerprint"] if k not in fp)]:
         if state["fingerprint"].get(k) != fp.get(k):
-            raise CheckpointError(f"{path}: checkpoint does not match this run: {_FP_WORDS.get(k, k)} differs "
-                                  f"(checkpoint {state['fingerprint'].get(k)!r}, this run {fp.get(k)!r})")
-    built = state.get("versions", {}).get("mujoco")  # absent in checkpoints older than this check
-    if built is not None and built != mujoco.__version__:
-        raise CheckpointError(f"{path}: checkpoint was written under MuJoCo {built}, this is MuJoCo "
+            raise CheckpointError(f"{path}: checkpoint does not match this run: {_FP_WORDS.get(k, _short(k))} "
+                                  f"differs (checkpoint {state['fingerprint'].get(k)!r:.60}, this run {fp.get(k)!r})")
+    built = state["versions"].get("mujoco")
+    if built != mujoco.__version__:
+        raise CheckpointError(f"{path}: checkpoint was written under MuJoCo {_short(built)}, this is MuJoCo "
                               f"{mujoco.__version__}: the same parameters give other trajectories, so resuming "
-                              f"would splice two searches (install mujoco=={built}, or start afresh)")
+                              f"would splice two searches (install mujoco=={_short(built)}, or start afresh)")
+    built = state["versions"].get("cma")
+    if built != cma.__version__:
+        raise CheckpointError(f"{path}: checkpoint was written with cma {_short(built)}, this is cma "
+                              f"{cma.__version__}: its CMA-ES state is rebuilt by replaying the run, which needs "
+                              f"the same cma (install cma=={_short(built)}, or start afresh)")
     ident = _cma_identity(settings)
     for k, v in ident.items():
         if state["cma"].get(k) != v:
-            raise CheckpointError(f"{path}: checkpoint was made with {k} {state['cma'].get(k)!r}, this run has "
+            raise CheckpointError(f"{path}: checkpoint was made with {k} {state['cma'].get(k)!r:.60}, this run has "
                                   f"{k} {v!r} (seed, sigma and popsize must match to resume)")
-
-
-def _atomic_write(path: str | os.PathLike, data: bytes) -> None:
-    """Write `data` to `path` atomically (reflexcore.atomic)."""
-    atomic_write(path, data)
 
 
 def _remove_stale_temps(path) -> None:
@@ -245,69 +253,138 @@ def _remove_stale_temps(path) -> None:
 
 
 _STATE_KEYS = ("format", "version", "fingerprint", "cma", "settings", "generation", "evaluations", "wall_s",
-               "best_params", "best_cost", "history", "es", "stop_reason")
+               "best_params", "best_cost", "history", "costs", "stop_reason", "versions")
+_HISTORY_KEYS = ("generation", "best", "gen_best", "median", "sigma", "evals", "wall_s")
+MAX_CHECKPOINT_BYTES = 1 << 30  # 1 GiB: ~40 million generations of 16 costs; anything larger is not ours
 
 
 def save_checkpoint(path: str | os.PathLike, state: dict) -> None:
-    """Atomically pickle the run state: format, version, fingerprint, cma (seed, sigma, popsize),
-    settings, generation, evaluations, wall_s, best_params, best_cost, history (one dict per
-    generation), es (bytes of es.pickle_dumps(), which holds the sampler's RandomState), stop_reason,
-    versions (cma, numpy, mujoco: a resume under another MuJoCo build is refused) and, for information,
-    numpy's global RNG state (not used on resume)."""
-    _atomic_write(path, pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL))
+    """Write the run state atomically as JSON (nothing in it can run code when read).
+
+    Keys: format, version, fingerprint, cma (seed, sigma, popsize), settings, generation, evaluations,
+    wall_s, best_params (71 floats or None), best_cost, history (one row per generation), costs (the J
+    told to CMA-ES per generation, popsize floats each: the CMA-ES state is rebuilt from them, see
+    `restore_es`), stop_reason, versions (cma, numpy, mujoco). Floats are written by repr, so they
+    read back bit for bit."""
+    doc = {k: state[k] for k in _STATE_KEYS}
+    bp = doc["best_params"]
+    doc["best_params"] = None if bp is None else [float(x) for x in bp]
+    doc["costs"] = [[float(c) for c in row] for row in doc["costs"]]
+    atomic_write(path, json.dumps(doc, separators=(",", ":")).encode())
+
+
+def _bad(path, what: str) -> CheckpointError:
+    return CheckpointError(f"{path}: corrupt checkpoint ({what})")
+
+
+def _check_types(path, state: dict) -> None:
+    """CheckpointError unless every field of a loaded checkpoint has the type and shape it must have."""
+    def real(v, inf_ok=False):
+        return _is_real(v) or (inf_ok and isinstance(v, float) and v == math.inf)
+    for k in ("fingerprint", "cma", "settings", "versions"):
+        if not isinstance(state[k], dict):
+            raise _bad(path, f"{k} is not a table")
+    for k in ("generation", "evaluations"):
+        if not _is_int(state[k]) or state[k] < 0:
+            raise _bad(path, f"{k} is not a count")
+    if not real(state["wall_s"]) or not real(state["best_cost"], inf_ok=True):
+        raise _bad(path, "wall_s or best_cost is not a number")
+    if state["stop_reason"] is not None and not isinstance(state["stop_reason"], str):
+        raise _bad(path, "stop_reason is not text")
+    bp = state["best_params"]
+    if bp is not None and (not isinstance(bp, list) or len(bp) != N_PARAMS or not all(map(real, bp))):
+        raise _bad(path, f"best_params is not {N_PARAMS} numbers")
+    g = state["generation"]
+    hist, costs = state["history"], state["costs"]
+    if not isinstance(hist, list) or len(hist) != g or not all(
+            isinstance(r, dict) and all(real(r.get(c), inf_ok=True) for c in _HISTORY_KEYS) for r in hist):
+        raise _bad(path, "history does not match the generation count")
+    pop = state["cma"].get("popsize")
+    if not isinstance(costs, list) or len(costs) != g or not all(
+            isinstance(row, list) and len(row) == pop and all(real(c, inf_ok=True) for c in row) for row in costs):
+        raise _bad(path, "costs do not match the generation count and popsize")
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict:
-    """The state dict of a checkpoint; CheckpointError if it is missing, unreadable or corrupt."""
+    """The state dict of a checkpoint; CheckpointError if it is missing, unreadable, corrupt, or a
+    pickle (the format of older versions: never unpickled, since a pickle can run code)."""
     p = Path(path)
-    if not p.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint")
     try:
+        if not p.is_file():
+            raise CheckpointError(f"{path}: no such checkpoint")
+        if p.stat().st_size > MAX_CHECKPOINT_BYTES:
+            raise CheckpointError(f"{path}: not a reflexgait checkpoint (larger than "
+                                  f"{MAX_CHECKPOINT_BYTES >> 20} MiB)")
         data = p.read_bytes()
     except OSError as e:
-        raise CheckpointError(f"{path}: cannot read checkpoint: {e}") from None
+        raise CheckpointError(f"{path}: cannot read checkpoint: {e.strerror or e}") from None
+    if data[:1] == b"\x80":
+        raise CheckpointError(f"{path}: a pickle checkpoint (the format of older reflexgait versions); it is "
+                              f"not read because a pickle can run code: remove it and start the run afresh")
     try:
-        state = pickle.loads(data)
-    except Exception as e:  # pickle raises many types on garbage
-        raise CheckpointError(f"{path}: corrupt or not a reflexgait checkpoint ({type(e).__name__})") from None
+        state = json.loads(data.decode("utf-8"))
+    except (ValueError, RecursionError):  # UnicodeDecodeError and JSONDecodeError are ValueErrors
+        raise CheckpointError(f"{path}: corrupt or not a reflexgait checkpoint (not JSON)") from None
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a reflexgait optimisation checkpoint")
     if state.get("version") != CHECKPOINT_VERSION:
-        raise CheckpointError(f"{path}: checkpoint version {state.get('version')!r} not supported "
+        raise CheckpointError(f"{path}: checkpoint version {str(state.get('version'))[:20]!r} not supported "
                               f"(this reflexgait reads version {CHECKPOINT_VERSION})")
     missing = [k for k in _STATE_KEYS if k not in state]
     if missing:
         raise CheckpointError(f"{path}: corrupt checkpoint (missing {', '.join(missing)})")
-    try:
-        es = pickle.loads(state["es"])
-        ok = isinstance(es, cma.CMAEvolutionStrategy) and len(state["history"]) == state["generation"]
-    except Exception as e:
-        raise CheckpointError(f"{path}: corrupt checkpoint (CMA state: {type(e).__name__})") from None
-    if not ok:
-        raise CheckpointError(f"{path}: corrupt checkpoint (inconsistent CMA state or history)")
+    _check_types(path, state)
+    if state["best_params"] is not None:
+        state["best_params"] = np.array(state["best_params"], dtype=float)
     return state
 
 
-def _new_state(preset: Preset, settings: OptimizeSettings) -> dict:
+def _new_es(preset: Preset, settings: OptimizeSettings) -> cma.CMAEvolutionStrategy:
+    """A fresh CMA-ES from the preset's params, sampling from its own RandomState(seed)."""
     rs = np.random.RandomState(int(settings.seed))
     opts = {
         "popsize": settings.resolved_popsize,
         "bounds": [LOWER.tolist(), UPPER.tolist()],
         "BoundaryHandler": cma.BoundTransform,
-        "randn": rs.randn,          # dedicated sampler RNG, pickled with es
+        "randn": rs.randn,          # dedicated sampler RNG
         "seed": float("nan"),       # keep cma away from np.random.seed
         "verbose": -9, "verb_disp": 0, "verb_log": 0, "verb_time": False,
         # convergence is the paper's rule: cma's fitness-based stops off, its numerical ones kept
         "tolfun": 0, "tolfunhist": 0, "tolfunrel": 0, "tolstagnation": 0, "tolflatfitness": 10**9,
     }
-    es = cma.CMAEvolutionStrategy(np.array(preset.params, dtype=float), float(settings.sigma), opts)
+    return cma.CMAEvolutionStrategy(np.array(preset.params, dtype=float), float(settings.sigma), opts)
+
+
+def _ask(es: cma.CMAEvolutionStrategy, generation: int) -> list:
+    """One generation's candidates; in generation 0 the starting mean itself is candidate 0."""
+    if generation == 0:
+        es.inject([es.mean.copy()], force=True)
+    return es.ask()
+
+
+def restore_es(preset: Preset, settings: OptimizeSettings, costs) -> cma.CMAEvolutionStrategy:
+    """The CMA-ES state after the generations whose told costs are `costs`, rebuilt by replaying them.
+
+    CMA-ES is deterministic given its seed and the costs it is told, so asking and telling again
+    (without simulating) repeats the run's exact operations, its stop checks between generations
+    included: the state equals the uninterrupted run's bit for bit (same cma build, checked on resume).
+    """
+    es = _new_es(preset, settings)
+    for g, row in enumerate(costs):
+        if g > 0:
+            es.stop()  # the loop checks cma's stop criteria before every generation after the first
+        X = _ask(es, g)
+        es.tell(X, [float(c) for c in row])
+    return es
+
+
+def _new_state(preset: Preset, settings: OptimizeSettings) -> dict:
     return {
         "format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION,
         "fingerprint": fingerprint(preset, settings), "cma": _cma_identity(settings),
         "settings": dataclasses.asdict(settings),
         "generation": 0, "evaluations": 0, "wall_s": 0.0,
-        "best_params": None, "best_cost": math.inf, "history": [],
-        "es": es.pickle_dumps(), "stop_reason": None,
+        "best_params": None, "best_cost": math.inf, "history": [], "costs": [], "stop_reason": None,
         "versions": {"cma": cma.__version__, "numpy": np.__version__, "mujoco": mujoco.__version__},
     }
 
@@ -323,7 +400,7 @@ def _csv_rows(rows) -> str:
 
 def _rewrite_log(path, history) -> None:
     """CSV with a header and one row per finished generation, from the checkpoint's history (atomic)."""
-    _atomic_write(path, (",".join(LOG_COLUMNS) + "\n" + _csv_rows(history)).encode())
+    atomic_write(path, (",".join(LOG_COLUMNS) + "\n" + _csv_rows(history)).encode())
 
 
 def _append_log(path, row) -> None:
@@ -498,7 +575,7 @@ def optimize(preset: Preset, settings: OptimizeSettings, *, checkpoint: str | os
     total = settings.generations
     t0 = time.monotonic()
     gen0, evals0, wall0 = state["generation"], state["evaluations"], state["wall_s"]
-    es = pickle.loads(state["es"])
+    es = restore_es(preset, settings, state["costs"])
 
     def event(row_or_none, done=False):
         g = state["generation"]
@@ -528,9 +605,7 @@ def optimize(preset: Preset, settings: OptimizeSettings, *, checkpoint: str | os
             reason = _stop_reason(state, settings, es, stop_event, t0, gen0)
             if reason:
                 break
-            if state["generation"] == 0:  # the starting mean itself is candidate 0: the result is never worse
-                es.inject([es.mean.copy()], force=True)
-            X = es.ask()
+            X = _ask(es, state["generation"])  # generation 0 holds the starting mean: never worse than it
             P = np.array(X, dtype=float)
             for x in P:
                 try:
@@ -542,6 +617,7 @@ def optimize(preset: Preset, settings: OptimizeSettings, *, checkpoint: str | os
             if cost.shape != (len(P),):
                 raise RuntimeError(f"evaluation returned {cost.shape} costs for {len(P)} candidates")
             es.tell(X, cost.tolist())
+            state["costs"].append(cost.tolist())
             i = int(np.argmin(cost))
             if cost[i] < state["best_cost"]:
                 state["best_cost"], state["best_params"] = float(cost[i]), P[i].copy()
@@ -552,14 +628,11 @@ def optimize(preset: Preset, settings: OptimizeSettings, *, checkpoint: str | os
                    "gen_best": float(cost[i]), "median": float(np.median(cost)), "sigma": float(es.sigma),
                    "evals": int(state["evaluations"]), "wall_s": float(state["wall_s"])}
             state["history"].append(row)
-            state["es"] = es.pickle_dumps()
             state["stop_reason"] = None
-            state["np_random_state"] = np.random.get_state()
             if checkpoint is not None:
                 save_checkpoint(checkpoint, state)
             if log_csv is not None:
                 _append_log(log_csv, row)
-            es = pickle.loads(state["es"])  # the next generation starts exactly as a resumed one would
             if progress is not None:
                 progress(event(row))
         state["stop_reason"] = reason

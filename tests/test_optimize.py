@@ -313,7 +313,7 @@ def test_unreachable_scheduler(walk, monkeypatch):
 def test_corrupt_and_missing_checkpoint(walk, reference, tmp_path):
     s = OptimizeSettings(generations=N_REF, **REF)
     bad = tmp_path / "bad.ckpt"
-    bad.write_bytes(b"\x80\x05garbage that is not a pickle")
+    bad.write_bytes(b"garbage that is not a checkpoint")
     with pytest.raises(CheckpointError, match="corrupt or not a reflexgait checkpoint"):
         optimize(walk, s, checkpoint=bad, resume=True)
     ok = Path(reference_ckpt(reference, tmp_path))
@@ -321,13 +321,92 @@ def test_corrupt_and_missing_checkpoint(walk, reference, tmp_path):
     half.write_bytes(ok.read_bytes()[: ok.stat().st_size // 2])  # truncated write
     with pytest.raises(CheckpointError, match="corrupt"):
         optimize(walk, s, checkpoint=half, resume=True)
-    (tmp_path / "toml.ckpt").write_bytes(__import__("pickle").dumps({"a": 1}))
+    (tmp_path / "other.ckpt").write_text('{"a": 1}')
     with pytest.raises(CheckpointError, match="not a reflexgait optimisation checkpoint"):
-        load_checkpoint(tmp_path / "toml.ckpt")
+        load_checkpoint(tmp_path / "other.ckpt")
+    deep = tmp_path / "deep.ckpt"
+    deep.write_text("[" * 100000 + "]" * 100000)
+    with pytest.raises(CheckpointError, match="corrupt or not a reflexgait checkpoint"):
+        load_checkpoint(deep)
     with pytest.raises(CheckpointError, match="no such checkpoint"):
         optimize(walk, s, checkpoint=tmp_path / "none.ckpt", resume=True)
     with pytest.raises(CheckpointError, match="resume needs a checkpoint"):
         optimize(walk, s, resume=True)
+
+
+@pytest.mark.parametrize("field,value,words", [
+    ("generation", -1, "generation is not a count"),
+    ("best_params", [0.0] * 70, "best_params is not 71 numbers"),
+    ("best_params", ["x"] * 71, "best_params is not 71 numbers"),
+    ("costs", [[0.0] * 8], "costs do not match"),
+    ("history", "abc", "history does not match"),
+    ("fingerprint", [], "fingerprint is not a table"),
+    ("wall_s", "1", "wall_s or best_cost is not a number"),
+])
+def test_checkpoint_fields_are_checked_on_load(reference, tmp_path, field, value, words):
+    """A checkpoint whose fields have the wrong type or shape is refused with one line, before use."""
+    doc = json.loads(Path(reference_ckpt(reference, tmp_path)).read_text())
+    doc[field] = value
+    f = tmp_path / "edited.ckpt"
+    f.write_text(json.dumps(doc))
+    with pytest.raises(CheckpointError) as e:
+        load_checkpoint(f)
+    assert words in str(e.value) and "\n" not in str(e.value)
+
+
+MALICIOUS = """
+import os, pickle, sys
+class Evil:
+    def __reduce__(self):
+        return (os.system, ("touch " + sys.argv[2],))
+open(sys.argv[1], "wb").write(pickle.dumps({"format": "reflexgait-optimize-checkpoint", "version": 1, "es": Evil()}))
+"""
+
+
+def test_pickle_checkpoint_is_never_unpickled(tmp_path):
+    """An old-style (pickle) checkpoint crafted to create a marker file when unpickled: --resume refuses
+    it in one line, and the marker is never created."""
+    ck, marker = tmp_path / "evil.ckpt", tmp_path / "pwned"
+    subprocess.run([sys.executable, "-c", MALICIOUS, str(ck), str(marker)], check=True)
+    assert ck.read_bytes()[:1] == b"\x80" and not marker.exists()
+    r = subprocess.run([sys.executable, "-m", "app", "optimize", "initial_mean", "--checkpoint", str(ck), "--resume",
+                        "--generations", "1", "--popsize", "4", "--duration", "0.5"],
+                       capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert r.returncode == 2
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "pickle" in err[0] and str(ck) in err[0], r.stderr
+    assert not marker.exists()
+    with pytest.raises(CheckpointError, match="not read because a pickle can run code"):
+        load_checkpoint(ck)
+    assert not marker.exists()
+
+
+def test_checkpoint_from_another_cma_build_is_refused(walk, reference, tmp_path):
+    """The CMA-ES state is rebuilt by replaying the run, which needs the same cma."""
+    state = load_checkpoint(reference_ckpt(reference, tmp_path))
+    other = tmp_path / "other_cma.ckpt"
+    opt.save_checkpoint(other, {**state, "versions": {**state["versions"], "cma": "3.0.0"}})
+    with pytest.raises(CheckpointError, match=r"written with cma 3.0.0, this is cma"):
+        optimize(walk, OptimizeSettings(generations=N_REF, **REF), checkpoint=other, resume=True)
+
+
+def test_restored_es_equals_the_running_one(walk, tmp_path):
+    """Replaying the told costs rebuilds CMA-ES exactly: mean, step size and covariance bit for bit."""
+    s = OptimizeSettings(generations=3, **REF)
+    es = opt._new_es(walk, s)
+    rng = np.random.default_rng(0)
+    costs = []
+    for g in range(3):
+        if g > 0:
+            es.stop()
+        X = opt._ask(es, g)
+        c = rng.normal(size=len(X)).tolist()
+        es.tell(X, c)
+        costs.append(c)
+    again = opt.restore_es(walk, s, costs)
+    assert np.array_equal(again.mean, es.mean) and again.sigma == es.sigma
+    assert np.array_equal(again.sm.C, es.sm.C)
+    assert np.array_equal(np.array(again.ask()), np.array(es.ask()))
 
 
 def reference_ckpt(reference, tmp_path):
@@ -385,7 +464,7 @@ def test_checkpoint_from_another_mujoco_build_is_refused(walk, reference, tmp_pa
         optimize(walk, OptimizeSettings(generations=N_REF, **REF), checkpoint=other, resume=True)
     msg = str(e.value)
     assert str(other) in msg and "MuJoCo 3.9.9" in msg and f"this is MuJoCo {mujoco.__version__}" in msg
-    assert "mujoco==3.9.9" in msg
+    assert "mujoco==3.9.9" in msg and "\n" not in msg
     assert load_checkpoint(other)["generation"] == state["generation"]  # refused, not overwritten
 
 
