@@ -1,6 +1,6 @@
 """The one definition of the reflex network: 31 pathways, 71 parameters, bounds, delays.
 
-Controller (Bunz et al. 2025, PAPER.md section 3), the same parameters on both legs:
+Controller (Bunz et al. 2025, section 3), the same parameters on both legs:
 
     u_i = clip(c_i + sum_{j in R_i} [kL_ij (L_j / l_opt_j - 0.5) + kF_ij F_j / F_max_j], 0, 1)
 
@@ -145,8 +145,16 @@ def fmt_number(v: float) -> str:
     return repr(v)
 
 
+def short_repr(v, n: int = 60) -> str:
+    """repr(v) cut to n characters, so a message quoting a file's value stays one short line."""
+    r = repr(v)
+    return r if len(r) <= n else r[:n - 3] + "..."
+
+
 def suggest(name: str, candidates, n: int = 3) -> str:
     """' (did you mean a, b?)' for close matches of `name` in `candidates`, or ''."""
+    if len(name) > 200:  # no parameter or field name is that long
+        return ""
     close = difflib.get_close_matches(name, list(candidates), n=n, cutoff=0.6)
     return f" (did you mean {', '.join(close)}?)" if close else ""
 
@@ -156,15 +164,18 @@ def spec(name: str) -> ParamSpec:
     try:
         return PARAMS[PARAM_INDEX[name]]
     except KeyError:
-        raise ParameterError(f"unknown parameter {name!r}{suggest(name, PARAM_NAMES)}") from None
+        raise ParameterError(f"unknown parameter {short_repr(name)}{suggest(str(name), PARAM_NAMES)}") from None
 
 
 def range_message(name: str, value: float) -> str | None:
     """None if `value` is allowed for `name`, else '<name> = <v> out of range [lo, hi] (reason)'."""
     sp = spec(name)
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        return f"{name} = {value!r} is not a number"
-    v = float(value)
+        return f"{name} = {short_repr(value)} is not a number"
+    try:
+        v = float(value)
+    except OverflowError:  # an integer beyond float range
+        return f"{name} = {short_repr(value)} out of range [{fmt_number(sp.lower)}, {fmt_number(sp.upper)}]"
     if not math.isfinite(v):
         return f"{name} = {v!r} is not finite"
     if v < sp.lower or v > sp.upper:
@@ -203,7 +214,7 @@ def vector_from_dict(d: Mapping[str, float], *, allow_missing: bool = False, def
     mapping). Values are range-checked unless `check_range=False` (non-finite always rejected)."""
     for name in d:
         if name not in PARAM_INDEX:
-            raise ParameterError(f"unknown parameter {name!r}{suggest(str(name), PARAM_NAMES)}")
+            raise ParameterError(f"unknown parameter {short_repr(name)}{suggest(str(name), PARAM_NAMES)}")
     if default is None:
         base = np.zeros(N_PARAMS)
     elif isinstance(default, Mapping):

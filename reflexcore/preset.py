@@ -14,9 +14,11 @@ Loading validates every field and reports the FIRST bad one with its path and al
 """
 from __future__ import annotations
 
+import errno
 import math
 import os
 import re
+import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,7 +29,7 @@ import tomli_w
 
 from . import pathway
 from .names import COORDS, TRANSLATIONAL
-from .pathway import PARAM_NAMES, fmt_number, suggest
+from .pathway import PARAM_NAMES, fmt_number, short_repr, suggest
 from .atomic import atomic_write
 from .paths import presets_dir
 
@@ -60,17 +62,37 @@ TOP_FIELDS = ("name", "description", "objective", "init", "params", "meta")
 INIT_FIELDS = ("positions", "velocities")
 OBJECTIVE_FIELDS = ("w_vel", "v_tgt", "sv", "w_act", "t_max")
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_\-]*$")
+NAME_MAX = 64             # characters of a preset name (it is also a file name)
+META_DEPTH_MAX = 32       # nesting levels of tables/arrays inside [meta]
+PRESET_BYTES_MAX = 1 << 20  # a preset file is a few kB; refuse to read anything over 1 MiB
+_BOM = "\ufeff"
 
 
 def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
 
 
+def _key(k: Any) -> str:
+    """A field name as a message shows it: itself when short and printable, else a cut repr."""
+    k = str(k)
+    return k if len(k) <= 60 and k.isprintable() else short_repr(k)
+
+
+def _check_name(name: Any) -> str:
+    if not isinstance(name, str) or len(name) > NAME_MAX or not _NAME_RE.match(name):
+        raise PresetError(f"name = {short_repr(name)} must be a string of 1 to {NAME_MAX} letters, digits, "
+                          f"'_' or '-' (starting with a letter or digit)")
+    return name
+
+
 def _number(path: str, v: Any) -> float:
     """float(v), or PresetError if v is not a finite number."""
     if not _is_number(v):
-        raise PresetError(f"{path} = {v!r} is not a number")
-    f = float(v)
+        raise PresetError(f"{path} = {short_repr(v)} is not a number")
+    try:
+        f = float(v)
+    except OverflowError:  # a TOML integer beyond float range
+        raise PresetError(f"{path} = {short_repr(v)} is out of range (too large)") from None
     if not math.isfinite(f):
         raise PresetError(f"{path} = {f!r} is not finite")
     return f
@@ -86,13 +108,13 @@ def _check_keys(path: str, table: Mapping, allowed) -> None:
     """PresetError for the first key of `table` not in `allowed` (with suggestions)."""
     for k in table:
         if k not in allowed:
-            where = f"{path}.{k}" if path else str(k)
+            where = f"{path}.{_key(k)}" if path else _key(k)
             raise PresetError(f"unknown field {where}{suggest(str(k), allowed)}")
 
 
 @dataclass
 class Objective:
-    """Objective weights (PAPER.md section 4): J = w_vel J_vel + w_act J_act.
+    """Objective weights (Bunz et al. 2025, section 4): J = w_vel J_vel + w_act J_act.
 
     sv: -1 maximise backward speed, 0 reach v_tgt (m/s, nonzero, |v_tgt| <= 10, only for sv = 0),
     +1 maximise forward speed; w_vel, w_act >= 0; t_max in (0, 600] s."""
@@ -104,8 +126,8 @@ class Objective:
 
     def __post_init__(self) -> None:
         p = "objective"
-        if not _is_number(self.sv) or float(self.sv) not in (-1.0, 0.0, 1.0):
-            raise PresetError(f"{p}.sv = {self.sv!r} not in {{-1, 0, 1}}")
+        if not _is_number(self.sv) or self.sv not in (-1, 0, 1):
+            raise PresetError(f"{p}.sv = {short_repr(self.sv)} not in {{-1, 0, 1}}")
         self.sv = int(self.sv)
         for name in ("w_vel", "w_act"):
             v = _number(f"{p}.{name}", getattr(self, name))
@@ -124,7 +146,7 @@ class Objective:
                 raise PresetError(f"{p}.v_tgt = {fmt_number(v)} out of range [-10, 10] m/s, nonzero")
             self.v_tgt = v
         elif self.v_tgt is not None:
-            raise PresetError(f"{p}.v_tgt = {self.v_tgt!r} not allowed when sv = {self.sv} "
+            raise PresetError(f"{p}.v_tgt = {short_repr(self.v_tgt)} not allowed when sv = {self.sv} "
                               f"(only sv = 0 has a target speed; omit v_tgt)")
 
     def to_dict(self) -> dict:
@@ -167,14 +189,36 @@ def _params_vector(path: str, params: Any) -> np.ndarray:
             raise PresetError(f"missing field {path}.{missing[0]}"
                               + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""))
         return np.array([float(params[n]) for n in PARAM_NAMES])
-    a = np.array(params, dtype=float)
-    if a.shape != (len(PARAM_NAMES),):
-        raise PresetError(f"{path} must have shape ({len(PARAM_NAMES)},), got {a.shape}")
-    for n, v in zip(PARAM_NAMES, a):
+    if isinstance(params, np.ndarray):
+        if params.ndim != 1:
+            raise PresetError(f"{path} must have shape ({len(PARAM_NAMES)},), got {params.shape}")
+        params = params.tolist()
+    if not isinstance(params, (list, tuple)):
+        raise PresetError(f"{path} must be a table of the {len(PARAM_NAMES)} parameters by name or an array of "
+                          f"{len(PARAM_NAMES)} numbers, got {type(params).__name__}")
+    if len(params) != len(PARAM_NAMES):
+        raise PresetError(f"{path} must have shape ({len(PARAM_NAMES)},), got ({len(params)},)")
+    for n, v in zip(PARAM_NAMES, params):  # numbers only: false and "0.0" are refused as in the table form
         msg = pathway.range_message(n, v)
         if msg:
             raise PresetError(f"{path}.{msg}")
-    return a
+    return np.array([float(v) for v in params])
+
+
+def _check_depth(path: str, v: Any) -> None:
+    """PresetError if tables/arrays inside v nest deeper than META_DEPTH_MAX (checked without recursion)."""
+    stack = [(v, 0)]
+    while stack:
+        x, d = stack.pop()
+        if isinstance(x, Mapping):
+            children = x.values()
+        elif isinstance(x, (list, tuple)):
+            children = x
+        else:
+            continue
+        if d >= META_DEPTH_MAX:
+            raise PresetError(f"{path} is nested deeper than {META_DEPTH_MAX} levels")
+        stack.extend((c, d + 1) for c in children)
 
 
 @dataclass(eq=False)
@@ -190,10 +234,9 @@ class Preset:
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or not _NAME_RE.match(self.name):
-            raise PresetError(f"name = {self.name!r} must be a non-empty string of letters, digits, '_' or '-'")
+        _check_name(self.name)
         if not isinstance(self.description, str):
-            raise PresetError(f"description = {self.description!r} must be a string")
+            raise PresetError(f"description = {short_repr(self.description)} must be a string")
         if isinstance(self.objective, Mapping):
             self.objective = _objective_from_table(self.objective)
         if not isinstance(self.objective, Objective):
@@ -201,7 +244,8 @@ class Preset:
         self.init_positions = _coords_table("init.positions", self.init_positions, "positions")
         self.init_velocities = _coords_table("init.velocities", self.init_velocities, "velocities")
         self.params = _params_vector("params", self.params)
-        self.meta = dict(_table("meta", self.meta))
+        _check_depth("meta", _table("meta", self.meta))
+        self.meta = dict(self.meta)
 
     def qpos_si(self) -> np.ndarray:
         """(9,) initial coordinates in COORDS order: rad, and m for pelvis_tx/ty."""
@@ -238,11 +282,9 @@ def preset_from_data(data: Mapping) -> Preset:
     for k in ("name", "description", "objective", "init", "params"):
         if k not in data:
             raise PresetError(f"missing field {k}")
-    name, description = data["name"], data["description"]
-    if not isinstance(name, str) or not _NAME_RE.match(name):
-        raise PresetError(f"name = {name!r} must be a non-empty string of letters, digits, '_' or '-'")
+    name, description = _check_name(data["name"]), data["description"]
     if not isinstance(description, str):
-        raise PresetError(f"description = {description!r} must be a string")
+        raise PresetError(f"description = {short_repr(description)} must be a string")
     objective = _objective_from_table(data["objective"])
     init = _table("init", data["init"])
     _check_keys("init", init, INIT_FIELDS)
@@ -256,10 +298,17 @@ def preset_from_data(data: Mapping) -> Preset:
 
 def loads_preset(text: str, source: str = "<string>") -> Preset:
     """Parse and validate preset TOML text; errors are prefixed with `source`."""
+    if text.startswith(_BOM):
+        raise PresetError(f"{source}: starts with a UTF-8 byte-order mark, which TOML does not allow; "
+                          f"save the file as UTF-8 without BOM")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise PresetError(f"{source}: invalid TOML: {e}") from None
+    except RecursionError:
+        raise PresetError(f"{source}: invalid preset: arrays or tables nested too deeply") from None
+    except ValueError as e:  # e.g. an integer literal beyond Python's digit limit
+        raise PresetError(f"{source}: invalid TOML: {str(e).splitlines()[0][:100] if str(e) else 'bad value'}") from None
     try:
         return preset_from_data(data)
     except PresetError as e:
@@ -334,27 +383,60 @@ def _is_path(x: str | os.PathLike) -> bool:
     return "/" in x or os.sep in x or x.endswith(".toml")
 
 
+def _show(path: str) -> str:
+    """A path as a one-line message shows it."""
+    return path if path.isprintable() and len(path) <= 300 else short_repr(path, 300)
+
+
+def _read_preset_file(path: Path, source: str) -> str:
+    """The text of a preset file; PresetError saying what the path is when it is not a readable file."""
+    try:
+        st = path.stat()
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise PresetError(f"{source}: is a symbolic link loop, not a preset file") from None
+        if e.errno in (errno.ENOENT, errno.ENOTDIR):
+            raise PresetError(f"{source}: no such preset file") from None
+        raise PresetError(f"{source}: cannot read: {e.strerror}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise PresetError(f"{source}: is a folder, not a preset file")
+    if not stat.S_ISREG(st.st_mode):
+        raise PresetError(f"{source}: is not a regular file (a device, pipe or socket), not a preset file")
+    if st.st_size > PRESET_BYTES_MAX:
+        raise PresetError(f"{source}: is {st.st_size} bytes; a preset file is at most {PRESET_BYTES_MAX} bytes")
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise PresetError(f"{source}: cannot read: {e.strerror}") from None
+    if raw.startswith(b"\xef\xbb\xbf"):
+        raise PresetError(f"{source}: starts with a UTF-8 byte-order mark, which TOML does not allow; "
+                          f"save the file as UTF-8 without BOM")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise PresetError(f"{source}: is not UTF-8 text (byte {e.start})") from None
+
+
+def resolve_preset(name_or_path: str | os.PathLike) -> tuple[Path, str]:
+    """(file, source label) of a preset given by bare name or by path; PresetError for an unknown name."""
+    if isinstance(name_or_path, str) and "\x00" in name_or_path:
+        raise PresetError(f"preset {short_repr(name_or_path)}: a name or path cannot contain NUL")
+    if _is_path(name_or_path):
+        return Path(name_or_path), _show(str(name_or_path))
+    name = str(name_or_path)
+    path = preset_path(name) if len(name) <= NAME_MAX and _NAME_RE.match(name) else None
+    if path is None or not path.exists():
+        avail = list_presets()
+        raise PresetError(f"unknown preset {short_repr(name)}{suggest(name, avail)}; available: "
+                          + (", ".join(avail) if avail else "(none)"))
+    return path, path.name
+
+
 def load_preset(name_or_path: str | os.PathLike) -> Preset:
     """Load a preset by bare name (presets_dir()/<name>.toml) or by file path; PresetError if it
     is missing or invalid (unknown names list the available presets)."""
-    if _is_path(name_or_path):
-        path = Path(name_or_path)
-        source = str(name_or_path)
-        if not path.is_file():
-            raise PresetError(f"{source}: no such preset file")
-    else:
-        name = str(name_or_path)
-        path = preset_path(name)
-        source = path.name
-        if not path.is_file():
-            avail = list_presets()
-            raise PresetError(f"unknown preset {name!r}{suggest(name, avail)}; available: "
-                              + (", ".join(avail) if avail else "(none)"))
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        raise PresetError(f"{source}: cannot read: {e}") from None
-    return loads_preset(text, source=source)
+    path, source = resolve_preset(name_or_path)
+    return loads_preset(_read_preset_file(path, source), source=source)
 
 
 def save_preset(preset: Preset, path: str | os.PathLike | None = None) -> Path:
