@@ -7,7 +7,9 @@ import math
 import sys
 
 from reflexcore.pathway import ParameterError
-from reflexcore.preset import PresetError
+from reflexcore.preset import T_MAX_MAX, PresetError
+
+from .outputs import OutputError, atomic_output, check_output, write_text
 
 EXIT_USAGE = 2
 
@@ -16,27 +18,45 @@ class CliError(Exception):
     """A user-facing error: one line, exit status 2."""
 
 
-def _positive(name: str, lo: float = 0.0, hi: float = math.inf):
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors (`prog: error: message (see --help)`), exit status 2."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _positive(name: str, lo: float = 0.0, hi: float = math.inf, unit: str = ""):
     def conv(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} = {text!r} is not a number") from None
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
         if not (lo < v <= hi) or not math.isfinite(v):
-            raise argparse.ArgumentTypeError(f"{name} = {text} out of range ({lo:g}, {hi:g}]")
+            raise argparse.ArgumentTypeError(f"{text} out of range ({lo:g}, {hi:g}]{unit}")
         return v
     return conv
+
+
+def duration_type(flag: str = "--duration"):
+    """argparse type of a simulated duration: the objective's range (0, T_MAX_MAX] s, stated once."""
+    return _positive(flag, 0, T_MAX_MAX, " s")
+
+
+def add_force(p) -> None:
+    p.add_argument("--force", action="store_true", help="replace output files that exist")
 
 
 # --- simulate -----------------------------------------------------------------------------------
 def add_simulate(sub) -> None:
     p = sub.add_parser("simulate", help="simulate a preset and print a summary")
     p.add_argument("preset", help="preset name (see presets/) or a preset .toml file")
-    p.add_argument("--duration", type=_positive("--duration", 0, 3600), help="simulated time (s); default: the preset's t_max")
+    p.add_argument("--duration", type=duration_type(),
+                   help=f"simulated time in s, (0, {T_MAX_MAX:g}]; default: the preset's t_max")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--csv", metavar="FILE", help="write the signals every 10 ms as CSV")
     p.add_argument("--rrd", metavar="FILE", help="write a Rerun recording (.rrd)")
     p.add_argument("--timestep", type=_positive("--timestep", 0, 0.01), help="physics time step (s)")
+    add_force(p)
     p.set_defaults(func=run_simulate)
 
 
@@ -48,23 +68,47 @@ def run_simulate(args) -> int:
     from reflexcore.summary import headline, summarize
 
     preset = load_preset(args.preset)
+    csv_path = args.csv and check_output("--csv", args.csv, force=args.force)  # before the simulation
+    rrd_path = args.rrd and check_output("--rrd", args.rrd, force=args.force)
+    if csv_path and rrd_path and csv_path.absolute() == rrd_path.absolute():
+        raise CliError(f"--csv and --rrd name the same file {csv_path}")
     obj = preset.objective if args.duration is None else dataclasses.replace(preset.objective, t_max=args.duration)
     r = simulate(preset.params, preset.qpos_si(), preset.qvel_si(), obj.t_max, timestep=args.timestep or DEFAULT_TIMESTEP)
     s = {"preset": preset.name, **summarize(r, obj)}
-    if args.csv:
-        from .export import write_csv
-        write_csv(r, args.csv)
-    if args.rrd:
-        from .rerun_log import write_rrd
-        write_rrd(r, args.rrd, name=preset.name)
-    if args.json:
-        print(json.dumps(s))
+    if args.json:  # the summary first: a failed file write below does not lose it
+        print(json.dumps(s), flush=True)
     else:
         print(f"{preset.name}: {headline(s)}")
         for k, v in s.items():
             if k != "preset":
                 print(f"  {k:18s} {v if not isinstance(v, float) else f'{v:.4g}'}")
+        sys.stdout.flush()
+    if csv_path:
+        from .export import write_csv
+        with atomic_output("--csv", csv_path) as tmp:
+            write_csv(r, tmp)
+    if rrd_path:
+        with atomic_output("--rrd", rrd_path) as tmp:
+            tmp.write_bytes(rrd_bytes(r, preset.name))
     return 0
+
+
+def rrd_bytes(r, name: str) -> bytes:
+    """A Rerun recording of rollout r (app.rerun_log's signals and blueprint) as .rrd bytes.
+
+    Built in memory and written by the caller: Rerun's own file sink blocks forever when its write
+    fails (a full disk), and this way a failed write is an ordinary OSError."""
+    import rerun as rr
+
+    from .rerun_log import blueprint, log_rollout
+    rec = rr.RecordingStream(name)
+    stream = rec.binary_stream()
+    rec.send_blueprint(blueprint())
+    log_rollout(rec, r)
+    rec.flush()
+    data = stream.read(flush=True)
+    rec.disconnect()
+    return data or b""
 
 
 # --- bench --------------------------------------------------------------------------------------
@@ -78,6 +122,7 @@ def add_bench(sub) -> None:
     p.add_argument("--steps", type=int, default=400, help="steps per timing window")
     p.add_argument("--repeats", type=int, default=5, help="timings per measurement (the fastest is kept)")
     p.add_argument("--no-generation", action="store_true", help="skip the CMA-ES generation timing")
+    add_force(p)
     p.set_defaults(func=run_bench)
 
 
@@ -90,6 +135,8 @@ def run_bench(args) -> int:
             raise CliError(f"{name} = {v} must be >= {lo}")
     if args.threads is not None and args.threads < 1:
         raise CliError(f"--threads = {args.threads} must be >= 1")
+    if args.json and args.json != "-":
+        check_output("--json", args.json, force=args.force)
     res = bench(args.preset, timestep=args.timestep or DEFAULT_TIMESTEP, batch_size=args.batch_size,
                 threads=args.threads, steps=args.steps, repeats=args.repeats, generation=not args.no_generation,
                 progress=lambda m: print(f"bench: {m} ...", file=sys.stderr))
@@ -98,8 +145,7 @@ def run_bench(args) -> int:
         if args.json == "-":
             print(text)
         else:
-            with open(args.json, "w") as fh:
-                fh.write(text + "\n")
+            write_text("--json", args.json, text + "\n")
     if args.json != "-":
         for k, v in res.items():
             print(f"{k:30s} {v}")
@@ -108,7 +154,7 @@ def run_bench(args) -> int:
 
 # --- main ---------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="reflexgait", description=__doc__)
+    parser = Parser(prog="reflexgait", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     add_simulate(sub)
     add_bench(sub)
@@ -128,7 +174,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (PresetError, ParameterError, CliError, FileNotFoundError) as e:
+    except (PresetError, ParameterError, CliError, OutputError, FileNotFoundError) as e:
         print(f"reflexgait {args.command}: error: {e}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

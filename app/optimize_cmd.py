@@ -10,14 +10,16 @@ from pathlib import Path
 
 from reflexcore.optimize import (OptimizeError, OptimizeSettings, best_of, check_checkpoint, command_line,
                                  load_checkpoint, optimize_seeds, result_preset, seed_path)
-from reflexcore.preset import PresetError, load_preset, save_preset
+from reflexcore.preset import PresetError, load_preset, resolve_preset, save_preset
 from reflexcore.simulator import DEFAULT_TIMESTEP
+
+from .outputs import OutputError, check_output
 
 PROG = "reflexgait optimize"
 
 EPILOG = """examples:
-  reflexgait optimize walk_fwd --generations 200 --duration 5 --checkpoint run.ckpt --out walk_opt.toml
-  reflexgait optimize walk_fwd --generations 400 --duration 5 --checkpoint run.ckpt --out walk_opt.toml --resume
+  reflexgait optimize walk_fwd --generations 200 --duration 5 --out walk_opt.toml
+  reflexgait optimize walk_fwd --generations 400 --duration 5 --out walk_opt.toml --resume --force
   reflexgait optimize walk_fwd --seeds 4 --scheduler tcp://10.0.0.5:8786 --checkpoint runs/w.ckpt --out w.toml
 """
 
@@ -27,8 +29,10 @@ def add_parser(subparsers) -> None:
     d = OptimizeSettings()
     p = subparsers.add_parser(
         "optimize", help="optimise a preset's reflex parameters with CMA-ES",
-        description="CMA-ES (PAPER.md section 5) from a preset's parameters, on its objective. A checkpoint "
-                    "is written after every generation; --resume continues it with identical results.",
+        description="CMA-ES (Bunz et al. 2025, section 5) from a preset's parameters, on its objective. A "
+                    "checkpoint is written after every generation (with --out and no --checkpoint: FILE's name "
+                    "with .ckpt); --resume continues it with identical results. Output paths are checked "
+                    "before the first generation; existing files are replaced only with --force.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("preset", metavar="PRESET", help="bundled preset name (e.g. walk_fwd) or a preset .toml file")
     p.add_argument("--generations", type=int, default=d.generations, metavar="N",
@@ -42,8 +46,12 @@ def add_parser(subparsers) -> None:
     p.add_argument("--timestep", type=float, default=DEFAULT_TIMESTEP, metavar="S",
                    help=f"simulation time step in s (default {DEFAULT_TIMESTEP})")
     p.add_argument("--out", metavar="FILE", help="write the best parameters as a preset file (with provenance)")
-    p.add_argument("--checkpoint", metavar="FILE", help="checkpoint file, rewritten after every generation")
-    p.add_argument("--resume", action="store_true", help="continue the run in --checkpoint")
+    p.add_argument("--checkpoint", metavar="FILE",
+                   help="checkpoint file, rewritten after every generation (default with --out: OUT.ckpt)")
+    p.add_argument("--resume", action="store_true", help="continue the run in the checkpoint")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing --out (even the input preset) and --log, and start afresh over an "
+                        "existing checkpoint")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="local simulation threads (default: all cores; not used with --scheduler)")
     p.add_argument("--scheduler", metavar="ADDRESS",
@@ -89,10 +97,17 @@ def _default_log(args) -> Path | None:
     return None
 
 
+def default_checkpoint(out: str | Path) -> Path:
+    """The checkpoint kept beside --out when no --checkpoint is given: OUT with the suffix .ckpt."""
+    p = Path(out)
+    return p.with_suffix(".ckpt") if p.suffix.lower() != ".ckpt" else p.with_name(p.name + ".ckpt")
+
+
 def run(args) -> int:
     """Run `reflexgait optimize`; 0 on success, 2 on bad input, 130 on Ctrl-C."""
     try:
         preset = load_preset(args.preset)
+        source_file = resolve_preset(args.preset)[0]
     except PresetError as e:
         return _err(e)
     settings = OptimizeSettings(generations=args.generations, seed=args.seed, sigma=args.sigma,
@@ -105,12 +120,13 @@ def run(args) -> int:
         return _err(_flag_message(e))
     if args.seeds < 1:
         return _err(f"--seeds = {args.seeds} out of range [1, inf)")
-    if args.resume and not args.checkpoint:
-        return _err("--resume needs --checkpoint FILE (the checkpoint to continue)")
-    if args.out and Path(args.out).is_dir():
-        return _err(f"--out {args.out} is a folder; give a preset file name such as best.toml")
+    if args.resume and not (args.checkpoint or args.out):
+        return _err("--resume needs --checkpoint FILE (the checkpoint to continue), or the --out FILE whose "
+                    "checkpoint it continues")
     seeds = args.seeds
-    ckpts = [seed_path(args.checkpoint, settings.seed + k, seeds) for k in range(seeds)] if args.checkpoint else []
+    log = _default_log(args)
+    checkpoint = args.checkpoint or (default_checkpoint(args.out) if args.out else None)
+    ckpts = [seed_path(checkpoint, settings.seed + k, seeds) for k in range(seeds)] if checkpoint else []
     try:
         if args.resume:
             present = [c for c in ckpts if c.is_file()]
@@ -121,12 +137,21 @@ def run(args) -> int:
                 check_checkpoint(load_checkpoint(c), preset, _with_seed(settings, seed), c)
         else:
             existing = [c for c in ckpts if c.exists()]
-            if existing:
-                return _err(f"checkpoint {existing[0]} exists: add --resume to continue it, or remove it")
+            if existing and not args.force:
+                return _err(f"checkpoint {existing[0]} exists: add --resume to continue it, or --force to "
+                            f"start afresh over it")
     except OptimizeError as e:
         return _err(e)
+    try:  # every output path, before the first generation
+        if args.out:
+            check_output("--out", args.out, force=args.force, protect=[source_file])
+        for c in ckpts:
+            check_output("--checkpoint", c, replace_ok=True)
+        for k in range(seeds) if log is not None else ():
+            check_output("--log", seed_path(log, settings.seed + k, seeds), force=args.force, replace_ok=args.resume)
+    except OutputError as e:
+        return _err(e)
 
-    log = _default_log(args)
     command = command_line(args.preset, settings, seeds=seeds, out=args.out, checkpoint=args.checkpoint,
                            log=args.log)
     from tqdm import tqdm
@@ -153,13 +178,13 @@ def run(args) -> int:
                             f"ETA {_fmt_s(ev['eta_s'])}" + (f" ({ev['stop_reason']})" if ev.get("done") else ""))
 
     try:
-        results = optimize_seeds(preset, settings, seeds, checkpoint=args.checkpoint, resume=args.resume,
+        results = optimize_seeds(preset, settings, seeds, checkpoint=checkpoint, resume=args.resume,
                                  log_csv=log, progress=progress, on_start=on_start)
     except KeyboardInterrupt:
         if bar is not None:
             bar.close()
-        if args.checkpoint:
-            ck = seed_path(args.checkpoint, last["seed"], seeds)
+        if checkpoint:
+            ck = seed_path(checkpoint, last["seed"], seeds)
             print(f"{PROG}: interrupted; checkpoint {ck} keeps the last finished generation "
                   f"({last['generation']}). Resume with:\n  "
                   + command_line(args.preset, settings, seeds=seeds, out=args.out, checkpoint=args.checkpoint,
@@ -184,8 +209,13 @@ def run(args) -> int:
         try:
             path = save_preset(result_preset(preset, results, settings, source=args.preset, command=command), args.out)
         except (PresetError, OSError) as e:
-            return _err(f"cannot write --out {args.out}: {e}")
+            why = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
+            return _err(f"cannot write --out {args.out}: {why}; the run is kept in checkpoint "
+                        f"{seed_path(checkpoint, best.seed, seeds)}: run the same command with --resume "
+                        f"(and a writable --out) to write it without simulating again")
         print(f"wrote {path}")
+    if checkpoint is not None:
+        print(f"checkpoint {seed_path(checkpoint, best.seed, seeds)}")
     if log is not None:
         print(f"log {seed_path(log, best.seed, seeds)}")
     return 0

@@ -13,7 +13,9 @@ from reflexcore.preset import list_presets, load_preset
 from reflexcore.simulator import simulate
 from reflexcore.summary import summarize
 
-PAPER_TABLE1 = {  # PAPER.md section 6: velocity (m/s), stride length (m), stride duration (s)
+from .outputs import OutputError, atomic_output, check_output, write_text
+
+PAPER_TABLE1 = {  # Bunz et al. 2025, Table 1: velocity (m/s), stride length (m), stride duration (s)
     "walk_fwd": (1.20, 1.11, 0.92), "walk_bkw": (-1.21, -0.83, 0.69), "hop_fwd": (1.22, 0.54, 0.44),
     "hop_bkw": (-1.39, -0.54, 0.38), "run": (3.42, 1.94, 0.57),
 }
@@ -25,7 +27,10 @@ def add_parser(sub) -> None:
     p = sub.add_parser("report", help="Table 1/2 rows and gait-cycle figures for the presets")
     p.add_argument("presets", nargs="*", help="preset names or files (default: all shipped presets)")
     p.add_argument("--out", default="report", help="folder for the PNG figures and report.json (default: report/)")
-    p.add_argument("--duration", type=float, default=None, help="simulated time (s); default each preset's t_max")
+    from .cli import add_force, duration_type
+    p.add_argument("--duration", type=duration_type(), default=None,
+                   help="simulated time (s); default each preset's t_max")
+    add_force(p)
     p.set_defaults(func=run)
 
 
@@ -68,8 +73,11 @@ def figure(name: str, r, s: dict, out: Path) -> Path:
     fig.suptitle(f"{name}: {s['gait']}, {'fell at %.2f s' % s['t_sim'] if s['fell'] else 'no fall in %.0f s' % s['t_sim']}, "
                  f"v = {v:.2f} m/s, {curves['n_cycles']} cycles averaged (right leg)" if v is not None else name)
     path = out / f"{name}_cycle.png"
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    try:
+        with atomic_output("--out", path) as tmp:
+            fig.savefig(tmp, dpi=90, format="png")
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -80,10 +88,17 @@ def fmt(v, spec=".2f") -> str:
 def run(args) -> int:
     names = args.presets or list_presets()
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out}: is a file; give a folder for the figures and report.json")
+    presets = [load_preset(name) for name in names]  # every preset checked before the first simulation
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(f"--out {out}: cannot create the folder: {e.strerror}") from None
+    for f in [out / "report.json", *(out / f"{p.name}_cycle.png" for p in presets)]:
+        check_output("--out", f, force=args.force)
     rows = []
-    for name in names:
-        p = load_preset(name)
+    for p in presets:
         import dataclasses
         obj = p.objective if args.duration is None else dataclasses.replace(p.objective, t_max=args.duration)
         r = simulate(p.params, p.qpos_si(), p.qvel_si(), obj.t_max)
@@ -103,6 +118,6 @@ def run(args) -> int:
     for name, s in rows:
         cells = [f"{fmt(s[f'R_{c}'])} ({fmt(s[f'shift_{c}'], '.0f')}%)" for c in ("hip", "knee", "ankle", "grf")]
         print(f"| {name} | {s['reference']} | " + " | ".join(cells) + " |")
-    (out / "report.json").write_text(json.dumps({n: s for n, s in rows}, indent=1))
+    write_text("--out", out / "report.json", json.dumps({n: s for n, s in rows}, indent=1))
     print(f"\nfigures and report.json in {out}/")
     return 0

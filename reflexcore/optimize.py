@@ -60,7 +60,7 @@ from . import evaluate as _evaluate
 from . import pathway
 from .pathway import LOWER, N_PARAMS, UPPER
 from .atomic import atomic_write
-from .preset import Preset
+from .preset import T_MAX_MAX, Preset
 from .simulator import DEFAULT_TIMESTEP, default_threads
 
 CHECKPOINT_FORMAT = "reflexgait-optimize-checkpoint"
@@ -124,8 +124,8 @@ class OptimizeSettings:
             raise bad("sigma", "(0, 2]")
         if self.popsize is not None and (not _is_int(self.popsize) or not 2 <= self.popsize <= 100000):
             raise bad("popsize", "[2, 100000] (an integer) or None for 16")
-        if self.duration is not None and (not _is_real(self.duration) or not 0 < self.duration <= 600):
-            raise bad("duration", "(0, 600] s or None for the objective's t_max")
+        if self.duration is not None and (not _is_real(self.duration) or not 0 < self.duration <= T_MAX_MAX):
+            raise bad("duration", f"(0, {T_MAX_MAX:g}] s or None for the objective's t_max")
         if self.workers is not None and (not _is_int(self.workers) or not 1 <= self.workers <= 4096):
             raise bad("workers", "[1, 4096] (an integer) or None for all cores")
         if self.scheduler is not None and (not isinstance(self.scheduler, str) or not self.scheduler.strip()):
@@ -138,8 +138,8 @@ class OptimizeSettings:
             raise bad("window", "[1, inf) generations (an integer)")
         if not _is_real(self.timestep) or not 0 < self.timestep <= 0.01:
             raise bad("timestep", "(0, 0.01] s")
-        if self.late_from is not None and (not _is_real(self.late_from) or not 0 < self.late_from <= 600):
-            raise bad("late_from", "(0, 600] s (below the simulated time) or None")
+        if self.late_from is not None and (not _is_real(self.late_from) or not 0 < self.late_from <= T_MAX_MAX):
+            raise bad("late_from", f"(0, {T_MAX_MAX:g}] s (below the simulated time) or None")
         return self
 
     @property

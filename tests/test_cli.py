@@ -104,3 +104,72 @@ def test_bench_json(tmp_path):
         assert key in b and b[key] > 0
     assert b["batch_size"] == 4
     assert b["realtime_factor_per_core"] == pytest.approx(b["timestep"] / (b["batch_us_per_sim_step"] * b["batch_threads"] * 1e-6), rel=0.02)
+
+
+# --- output files --------------------------------------------------------------------------------
+@pytest.mark.parametrize("flag, target, words", [
+    ("--csv", "{d}", "is a folder"),
+    ("--csv", "/dev/full", "is not a regular file"),
+    ("--rrd", "/dev/full", "is not a regular file"),
+    ("--rrd", "{d}/missing/run.rrd", "does not exist"),
+    ("--csv", "{d}/old.csv", "exists; add --force"),
+])
+def test_unwritable_output_is_refused_before_simulating(tmp_path, flag, target, words):
+    (tmp_path / "old.csv").write_text("old\n")
+    r = cli("simulate", "initial_mean", "--duration", "0.2", flag, target.format(d=tmp_path), check=False)
+    assert r.returncode == 2 and r.stdout == ""
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and flag in err[0] and words in err[0], err
+    assert (tmp_path / "old.csv").read_text() == "old\n" and sorted(p.name for p in tmp_path.iterdir()) == ["old.csv"]
+
+
+def test_force_replaces_an_existing_output(tmp_path):
+    (tmp_path / "old.csv").write_text("old\n")
+    cli("simulate", "initial_mean", "--duration", "0.2", "--csv", str(tmp_path / "old.csv"), "--force")
+    assert (tmp_path / "old.csv").read_text().startswith("time,pelvis_tilt,")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.csv"]  # no temp file left
+
+
+FULL_DISK = """
+import resource, signal, sys
+from app.cli import main
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)   # a write past the limit fails with EFBIG, as on a full disk
+resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("flag", ["--csv", "--rrd"])
+def test_a_failed_write_keeps_the_old_file_and_the_summary(tmp_path, flag):
+    """A write that fails half way (files limited to 4 kB, as a full disk would) leaves the old file as it
+    was and no temp file; the JSON summary was already printed; one line on stderr, exit 2."""
+    old = tmp_path / "out.dat"
+    old.write_text("old\n")
+    cli("simulate", "initial_mean", "--duration", "0.2")  # the compiled kernels are cached before the limit
+    r = subprocess.run([sys.executable, "-c", FULL_DISK, "simulate", "initial_mean", "--duration", "1", "--json",
+                        flag, str(old), "--force"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 2
+    assert json.loads(r.stdout)["preset"] == "initial_mean"
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and f"cannot write {flag}" in err[0] and "the old file is unchanged" in err[0], err
+    assert old.read_text() == "old\n" and sorted(p.name for p in tmp_path.iterdir()) == ["out.dat"]
+
+
+def test_duration_range_is_the_objectives(tmp_path):
+    """simulate --duration takes what the objective takes, (0, 600] s, and says so in one line."""
+    from reflexcore.preset import T_MAX_MAX
+    r = cli("simulate", "initial_mean", "--duration", str(T_MAX_MAX + 1), check=False)
+    err = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(err) == 1 and f"out of range (0, {T_MAX_MAX:g}] s" in err[0], err
+
+
+def test_report_writes_figures_and_refuses_to_replace_them(tmp_path):
+    out = tmp_path / "rep"
+    cli("report", "initial_mean", "--duration", "1", "--out", str(out))
+    rows = json.loads((out / "report.json").read_text())
+    assert rows["initial_mean"]["t_max"] == 1.0 and (out / "initial_mean_cycle.png").read_bytes()[:4] == b"\x89PNG"
+    r = cli("report", "initial_mean", "--duration", "1", "--out", str(out), check=False)
+    err = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(err) == 1 and "exists; add --force" in err[0], err
+    cli("report", "initial_mean", "--duration", "1", "--out", str(out), "--force")
+    assert sorted(p.name for p in out.iterdir()) == ["initial_mean_cycle.png", "report.json"]

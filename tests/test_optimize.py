@@ -495,9 +495,59 @@ def test_cli_run_out_and_resume(tmp_path, capsys):
     assert cli(args) == 2  # existing checkpoint without --resume
     assert "add --resume" in capsys.readouterr().err
     args[2] = "3"
-    assert cli(args + ["--resume"]) == 0
+    assert cli(args + ["--resume"]) == 2  # the resume would replace --out
+    assert "--out" in capsys.readouterr().err
+    assert cli(args + ["--resume", "--force"]) == 0
     assert load_preset(out).meta["optimize"]["generations"] == 3
     assert len(list(csv.DictReader(open(tmp_path / "run.csv")))) == 3
+
+
+def test_cli_checks_outputs_before_the_first_generation(tmp_path, capsys):
+    """Unwritable outputs are refused before any simulation: nothing is created, one line, exit 2."""
+    src = tmp_path / "start.toml"
+    save_preset(load_preset("initial_mean"), src)
+    base = ["--generations", "1", "--popsize", "4", "--duration", "0.5", "--workers", "1"]
+    cases = [
+        (["initial_mean", "--out", str(tmp_path / "missing" / "b.toml")], "folder"),
+        (["initial_mean", "--out", str(tmp_path)], "is a folder"),
+        ([str(src), "--out", str(src)], "is the input preset; add --force"),
+        (["initial_mean", "--checkpoint", str(tmp_path / "no" / "c.ckpt")], "does not exist"),
+        (["initial_mean", "--out", str(tmp_path / "b.toml"), "--log", "/dev/full"], "not a regular file"),
+    ]
+    before = sorted(tmp_path.iterdir())
+    for argv, words in cases:
+        assert cli(argv + base) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0], err
+    assert sorted(tmp_path.iterdir()) == before
+
+
+def test_cli_failed_final_write_is_recovered_with_resume(tmp_path, capsys, monkeypatch):
+    """With --out and no --checkpoint the run keeps a checkpoint beside --out: when the final write
+    fails (a full disk), the same command with --resume writes the result without simulating again."""
+    from app import optimize_cmd
+    out = tmp_path / "best.toml"
+    argv = ["initial_mean", "--generations", "2", "--popsize", "4", "--duration", "0.5", "--workers", "1",
+            "--out", str(out)]
+
+    def full_disk(*a, **k):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(optimize_cmd, "save_preset", full_disk)
+    assert cli(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]  # after the progress bar
+    ck = tmp_path / "best.ckpt"
+    assert err.startswith("reflexgait optimize: error: cannot write --out")
+    assert "No space left on device" in err and str(ck) in err and "--resume" in err
+    assert not out.exists()
+    state = load_checkpoint(ck)
+    assert state["generation"] == 2
+    monkeypatch.undo()
+    calls = []
+    monkeypatch.setattr(evaluate, "evaluate_batch", lambda *a, **k: calls.append(1))
+    assert cli(argv + ["--resume"]) == 0
+    assert calls == []  # nothing simulated again
+    p = load_preset(out)
+    assert np.array_equal(p.params, state["best_params"]) and p.meta["optimize"]["J"] == state["best_cost"]
 
 
 @pytest.mark.parametrize("argv,words", [
