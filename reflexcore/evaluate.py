@@ -1,9 +1,12 @@
 """Score parameter vectors with the paper's objective: one batch of simulations per call."""
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Iterator
 
 import numpy as np
 
@@ -12,7 +15,10 @@ from .objective import cost_terms, effort_window
 from .preset import Objective, Preset
 from .simulator import DEFAULT_TIMESTEP, BatchResult, BatchSimulator, default_threads
 
-_SIMS: dict[tuple, BatchSimulator] = {}
+# Idle simulators by (n, timestep): a simulator is checked out by one thread at a time, so two
+# evaluate_batch calls running at once in one process (two chunks on a Dask worker) never share one.
+_SIMS: dict[tuple, list[BatchSimulator]] = {}
+_SIMS_LOCK = threading.Lock()
 
 
 @dataclass
@@ -44,22 +50,33 @@ def objective_for(preset: Preset, duration: float | None) -> Objective:
     return dataclasses.replace(preset.objective, t_max=float(duration))
 
 
-def simulator(n: int, timestep: float, shard: int = 0) -> BatchSimulator:
-    """A cached single-threaded BatchSimulator of n simulations for shard `shard` (building one compiles a batch)."""
-    key = (n, float(timestep), shard)
-    if key not in _SIMS:
-        _SIMS[key] = BatchSimulator(n, timestep=timestep, nthread=1)
-    return _SIMS[key]
+@contextlib.contextmanager
+def simulator(n: int, timestep: float) -> Iterator[BatchSimulator]:
+    """A single-threaded BatchSimulator of n simulations, this thread's alone until the block ends;
+    idle ones are kept for reuse (building one compiles a batch)."""
+    key = (n, float(timestep))
+    with _SIMS_LOCK:
+        idle = _SIMS.setdefault(key, [])
+        sim = idle.pop() if idle else None
+    if sim is None:
+        sim = BatchSimulator(n, timestep=timestep, nthread=1)
+    try:
+        yield sim
+    finally:
+        with _SIMS_LOCK:
+            _SIMS[key].append(sim)
+
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+_POOLS_LOCK = threading.Lock()
 
 
 def _pool(n: int) -> ThreadPoolExecutor:
-    global _POOL
-    if _POOL is None or _POOL._max_workers != n:
-        _POOL = ThreadPoolExecutor(max_workers=n, thread_name_prefix="reflexcore-shard")
-    return _POOL
-
-
-_POOL: ThreadPoolExecutor | None = None
+    """The shared pool of n shard threads (one per size, created once)."""
+    with _POOLS_LOCK:
+        if n not in _POOLS:
+            _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="reflexcore-shard")
+        return _POOLS[n]
 
 
 def shards(n: int, k: int) -> list[slice]:
@@ -83,22 +100,21 @@ def run_population(P, coords, velocities, *, t_end: float, effort_window, timest
     C = np.broadcast_to(np.asarray(coords, float), (P.shape[0], 9))
     V = np.broadcast_to(np.asarray(velocities, float), (P.shape[0], 9))
 
-    def one(j_sl):
-        j, sl = j_sl
-        sim = simulator(sl.stop - sl.start, timestep, j)
-        sim.reset(P[sl], C[sl], V[sl], t_end=t_end, effort_window=effort_window, record_dt=None)
-        if late_from is None:
-            return sim.run(), None
-        sim.step(int(round(late_from / sim.dt)))
-        root = sim.lay.root_body
-        x_late = sim.com[:, root, 0].copy()  # a simulation that has ended keeps its last state
-        res = sim.run()
-        return res, sim.com[:, root, 0] - x_late
+    def one(sl):
+        with simulator(sl.stop - sl.start, timestep) as sim:
+            sim.reset(P[sl], C[sl], V[sl], t_end=t_end, effort_window=effort_window, record_dt=None)
+            if late_from is None:
+                return sim.run(), None
+            sim.step(int(round(late_from / sim.dt)))
+            root = sim.lay.root_body
+            x_late = sim.com[:, root, 0].copy()  # a simulation that has ended keeps its last state
+            res = sim.run()
+            return res, sim.com[:, root, 0] - x_late
 
     if len(parts) == 1:
-        results = [one((0, parts[0]))]
+        results = [one(parts[0])]
     else:
-        results = list(_pool(len(parts)).map(one, enumerate(parts)))
+        results = list(_pool(len(parts)).map(one, parts))
     cat = lambda name: np.concatenate([getattr(r, name) for r, _ in results])
     res = BatchResult(cat("status"), cat("t_sim"), cat("distance"), cat("effort"),
                       [m for r, _ in results for m in r.messages])
