@@ -7,7 +7,7 @@ import math
 import sys
 
 from reflexcore.pathway import ParameterError
-from reflexcore.preset import T_MAX_MAX, PresetError
+from reflexcore.preset import T_MAX_MAX, PresetError, objective_for
 
 from .outputs import OutputError, atomic_output, check_output, write_text
 
@@ -61,7 +61,6 @@ def add_simulate(sub) -> None:
 
 
 def run_simulate(args) -> int:
-    import dataclasses
 
     from reflexcore.preset import load_preset
     from reflexcore.simulator import DEFAULT_TIMESTEP, simulate
@@ -72,7 +71,7 @@ def run_simulate(args) -> int:
     rrd_path = args.rrd and check_output("--rrd", args.rrd, force=args.force)
     if csv_path and rrd_path and csv_path.absolute() == rrd_path.absolute():
         raise CliError(f"--csv and --rrd name the same file {csv_path}")
-    obj = preset.objective if args.duration is None else dataclasses.replace(preset.objective, t_max=args.duration)
+    obj = objective_for(preset, args.duration)
     r = simulate(preset.params, preset.qpos_si(), preset.qvel_si(), obj.t_max, timestep=args.timestep or DEFAULT_TIMESTEP)
     s = {"preset": preset.name, **summarize(r, obj)}
     if args.json:  # the summary first: a failed file write below does not lose it

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 
 from reflexcore import gait
-from reflexcore.names import MUSCLE_BASES
+from reflexcore.names import MUSCLE_BASES, N_PER_LEG
 from reflexcore.pathway import KEY_OF_BASE
-from reflexcore.preset import list_presets, load_preset
+from reflexcore.preset import list_presets, load_preset, objective_for
 from reflexcore.simulator import simulate
 from reflexcore.summary import summarize
 
@@ -35,12 +35,12 @@ def add_parser(sub) -> None:
 
 
 def cycle_activations(r, strikes, n=51) -> np.ndarray:
-    """(n, 9) mean right-leg activation over the gait cycle."""
+    """(n, N_PER_LEG) mean right-leg activation over the gait cycle."""
     pct = np.linspace(0, 1, n)
     cycles = list(zip(strikes[:-1], strikes[1:]))
     if not cycles:
-        return np.full((n, 9), np.nan)
-    return np.mean([[np.interp(a + pct * (b - a), r.time, r.activation[:, j]) for j in range(9)] for a, b in cycles],
+        return np.full((n, N_PER_LEG), np.nan)
+    return np.mean([[np.interp(a + pct * (b - a), r.time, r.activation[:, j]) for j in range(N_PER_LEG)] for a, b in cycles],
                    axis=0).T
 
 
@@ -99,8 +99,7 @@ def run(args) -> int:
         check_output("--out", f, force=args.force)
     rows = []
     for p in presets:
-        import dataclasses
-        obj = p.objective if args.duration is None else dataclasses.replace(p.objective, t_max=args.duration)
+        obj = objective_for(p, args.duration)
         r = simulate(p.params, p.qpos_si(), p.qvel_si(), obj.t_max)
         s = summarize(r, obj)
         s["figure"] = str(figure(p.name, r, s, out))

@@ -11,8 +11,9 @@ from typing import Iterator
 import numpy as np
 
 from . import kernel
+from .names import COORDS
 from .objective import cost_terms, effort_window
-from .preset import Objective, Preset
+from .preset import Preset, objective_for
 from .simulator import DEFAULT_TIMESTEP, BatchResult, BatchSimulator, default_threads
 
 # Idle simulators by (n, timestep): a simulator is checked out by one thread at a time, so two
@@ -41,13 +42,6 @@ class Evaluation:
     @property
     def diverged(self) -> np.ndarray:
         return self.status == kernel.DIVERGED
-
-
-def objective_for(preset: Preset, duration: float | None) -> Objective:
-    """The preset's objective, with t_max replaced by `duration` (s) when given (quick searches)."""
-    if duration is None:
-        return preset.objective
-    return dataclasses.replace(preset.objective, t_max=float(duration))
 
 
 @contextlib.contextmanager
@@ -97,8 +91,8 @@ def run_population(P, coords, velocities, *, t_end: float, effort_window, timest
     limit cycle and without the start-up transient that the objective's d includes.
     """
     parts = shards(P.shape[0], nthread)
-    C = np.broadcast_to(np.asarray(coords, float), (P.shape[0], 9))
-    V = np.broadcast_to(np.asarray(velocities, float), (P.shape[0], 9))
+    C = np.broadcast_to(np.asarray(coords, float), (P.shape[0], len(COORDS)))
+    V = np.broadcast_to(np.asarray(velocities, float), (P.shape[0], len(COORDS)))
 
     def one(sl):
         with simulator(sl.stop - sl.start, timestep) as sim:

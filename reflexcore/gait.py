@@ -165,7 +165,7 @@ def analyze(time, coords, grf, com, body_weight: float, fell: bool, *,
     x = np.asarray(com, dtype=float)[:, 0]
     T = t.size
     if t.ndim != 1 or q.shape != (T, len(COORDS)) or g.shape != (T, 2, 2) or np.shape(com) != (T, 2):
-        raise ValueError(f"expected time (T,), coords (T, 9), grf (T, 2, 2), com (T, 2); got "
+        raise ValueError(f"expected time (T,), coords (T, {len(COORDS)}), grf (T, 2, 2), com (T, 2); got "
                          f"{t.shape}, {q.shape}, {g.shape}, {np.shape(com)}")
     if T < 2:
         raise ValueError("need at least 2 samples")

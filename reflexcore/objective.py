@@ -1,4 +1,4 @@
-"""The optimisation objective J of PAPER.md section 4, plus the distance, effort and fall conventions.
+"""The optimisation objective J of Bunz et al. (2025), section 4, plus the distance, effort and fall conventions.
 
     J      = w_vel J_vel + w_act J_act
     J_vel  =  d / t_max                                  sv = -1 (maximise backward speed)
@@ -25,6 +25,15 @@ V_MEAN_T_MIN = 2.0  # s: v_mean = d / max(t_sim, 2)
 D_MIN = 1e-3  # m: floor of |d| in J_act
 PENALTY = 1e9  # J for non-finite inputs
 WINDOW_EPS = 1e-9  # s: the effort window is [t_max/3 - eps, 2 t_max/3 - eps), robust to k*dt rounding
+
+# Table 3 of Bunz et al. (2025): the objective each gait was optimised on (simulated 30 s).
+TABLE3: dict[str, Objective] = {
+    "walk_fwd": Objective(w_vel=100.0, v_tgt=1.2, sv=0, w_act=1000.0, t_max=30.0),
+    "walk_bkw": Objective(w_vel=100.0, v_tgt=-1.2, sv=0, w_act=1000.0, t_max=30.0),
+    "hop_fwd": Objective(w_vel=100.0, v_tgt=None, sv=1, w_act=0.0, t_max=30.0),
+    "hop_bkw": Objective(w_vel=100.0, v_tgt=None, sv=-1, w_act=0.0, t_max=30.0),
+    "run": Objective(w_vel=100.0, v_tgt=None, sv=1, w_act=0.0, t_max=30.0),
+}
 
 
 def effort_window(t_max: float) -> tuple[float, float]:

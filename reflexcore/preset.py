@@ -14,6 +14,7 @@ Loading validates every field and reports the FIRST bad one with its path and al
 """
 from __future__ import annotations
 
+import dataclasses
 import errno
 import math
 import os
@@ -265,6 +266,14 @@ class Preset:
                 and np.array_equal(self.params, other.params)
                 and self.init_positions == other.init_positions and self.init_velocities == other.init_velocities
                 and self.objective == other.objective and self.meta == other.meta)
+
+
+def objective_for(preset: "Preset", t_max: float | None) -> Objective:
+    """The preset's objective, with t_max replaced (s) when given: the one way a run shortens or
+    lengthens a preset's objective (quick searches, stages, probes); validated like any objective."""
+    if t_max is None:
+        return preset.objective
+    return dataclasses.replace(preset.objective, t_max=float(t_max))
 
 
 def _objective_from_table(t: Any) -> Objective:

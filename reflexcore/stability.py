@@ -26,6 +26,7 @@ from .evaluate import evaluate_batch
 from .gait import CONTACT_THRESHOLD_BW, contact, heel_strikes
 from .names import COORDS, TRANSLATIONAL
 from .objective import effort_window
+from .preset import objective_for
 
 # Section state: coordinates except pelvis_tx (translation is neutral), and velocities x 0.1 s.
 _Q = [i for i, c in enumerate(COORDS) if c != "pelvis_tx"]
@@ -129,7 +130,7 @@ def start_basin(preset, params, noise: float, *, n: int = 8, t_end: float = 10.0
     """(n,) s: when params fall (t_end if not) from n starts whose initial velocities are perturbed by
     noise x standard normal (m/s, rad/s): whether a gait settles from near its designed start
     or only from that exact state."""
-    short = dataclasses.replace(preset, objective=dataclasses.replace(preset.objective, t_max=float(t_end)))
+    short = dataclasses.replace(preset, objective=objective_for(preset, t_end))
     P = np.asarray(params, float)[None, :]
     return np.array([evaluate_batch(P, perturbed_start(short, d), nthread=nthread).t_sim[0]
                      for d in np.random.RandomState(seed).randn(n, len(COORDS)) * noise])

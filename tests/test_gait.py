@@ -26,7 +26,7 @@ def synth(period_n, duty_n, offset_n, v=1.2, total_s=12.0, chatter=False):
     grf[:, 0, 1] = np.where(right, 1.1 * BW, 0.0)
     grf[:, 1, 1] = np.where(left, 1.1 * BW, 0.0)
     w = 2 * np.pi / (period_n * DT)
-    coords = np.zeros((k.size, 9))
+    coords = np.zeros((k.size, len(COORDS)))
     coords[:, COORDS.index("pelvis_tx")] = v * t
     coords[:, COORDS.index("pelvis_ty")] = 0.95
     coords[:, COORDS.index("hip_flexion_r")] = 0.3 * np.sin(w * t)

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from reflexcore import objective as ob
+from reflexcore.names import N_MUSCLES
 from reflexcore.preset import Objective
 
 WALK_FWD = Objective(w_vel=100, v_tgt=1.2, sv=0, w_act=1000, t_max=30)
@@ -73,18 +74,18 @@ def test_effort_window_edges():
     assert ob.effort_integral(t, a, t_max) == pytest.approx(2 * dt)
     # constant activation: exactly (t_max/3) * M * a^3
     t = np.arange(15001) * 0.002
-    a = np.full((15001, 18), 0.5)
-    assert ob.effort_integral(t, a, 30.0) == pytest.approx(10.0 * 18 * 0.125, rel=1e-12)
+    a = np.full((15001, N_MUSCLES), 0.5)
+    assert ob.effort_integral(t, a, 30.0) == pytest.approx(10.0 * N_MUSCLES * 0.125, rel=1e-12)
     # a kernel's per-step accumulation with t += dt matches
     lo, hi = ob.effort_window(30.0)
     acc, tk = 0.0, 0.0
     for k in range(15000):
         if lo <= tk < hi:
-            acc += 0.002 * 18 * 0.125
+            acc += 0.002 * N_MUSCLES * 0.125
         tk += 0.002
     assert acc == pytest.approx(ob.effort_integral(t, a, 30.0), rel=1e-9)
     # a run that ends (falls) inside the window integrates up to its last step
-    assert ob.effort_integral(t[:6001], a[:6001], 30.0) == pytest.approx(2.0 * 18 * 0.125, rel=1e-9)
+    assert ob.effort_integral(t[:6001], a[:6001], 30.0) == pytest.approx(2.0 * N_MUSCLES * 0.125, rel=1e-9)
 
 
 def test_effort_cubic():

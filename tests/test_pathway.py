@@ -139,4 +139,4 @@ def test_excitation_reference_hand_case():
     assert np.allclose(u, want, atol=1e-12)
     # batched inputs broadcast
     ub = pw.excitation_reference(p, np.stack([L, L]), np.stack([F, F]))
-    assert ub.shape == (2, 9) and np.allclose(ub, want)
+    assert ub.shape == (2, len(MUSCLE_BASES)) and np.allclose(ub, want)

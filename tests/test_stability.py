@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from reflexcore import stability
+from reflexcore.names import COORDS
 from reflexcore.preset import load_preset
 from reflexcore.simulator import BatchSimulator
 
@@ -169,7 +170,7 @@ def test_perturbed_start_adds_si_velocities_and_start_basin_is_deterministic():
     """perturbed_start adds m/s to pelvis_tx/ty and rad/s (stored as deg/s) to the angles; with zero
     noise start_basin repeats the nominal fall time, and the same seed gives the same starts."""
     hop = load_preset("hop_fwd")
-    dv = np.linspace(-0.2, 0.2, 9)
+    dv = np.linspace(-0.2, 0.2, len(COORDS))
     np.testing.assert_allclose(stability.perturbed_start(hop, dv).qvel_si(), hop.qvel_si() + dv, atol=1e-12)
     nominal = stability.start_basin(hop, hop.params, 0.0, n=2, t_end=3.0)
     assert np.all(nominal == 3.0)

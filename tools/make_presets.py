@@ -17,15 +17,10 @@ from __future__ import annotations
 import dataclasses
 import sys
 
-from reflexcore.preset import Objective, load_preset, preset_path, save_preset
+from reflexcore.objective import TABLE3
+from reflexcore.preset import load_preset, preset_path, save_preset
 
-TABLE3 = {  # PAPER.md section 4, Table 3
-    "walk_fwd": Objective(w_vel=100, v_tgt=1.2, sv=0, w_act=1000, t_max=30),
-    "walk_bkw": Objective(w_vel=100, v_tgt=-1.2, sv=0, w_act=1000, t_max=30),
-    "hop_fwd": Objective(w_vel=100, v_tgt=None, sv=1, w_act=0, t_max=30),
-    "hop_bkw": Objective(w_vel=100, v_tgt=None, sv=-1, w_act=0, t_max=30),
-    "run": Objective(w_vel=100, v_tgt=None, sv=1, w_act=0, t_max=30),
-}
+
 
 
 def hop(direction: int) -> tuple[dict, dict]:

@@ -47,7 +47,7 @@ from reflexcore.evaluate import evaluate_batch
 from reflexcore.names import COORDS
 from reflexcore.objective import PENALTY, cost_terms
 from reflexcore.optimize import OptimizeSettings, load_checkpoint, optimize
-from reflexcore.preset import load_preset, save_preset
+from reflexcore.preset import load_preset, objective_for, save_preset
 from reflexcore.simulator import BatchSimulator, simulate
 
 
@@ -287,7 +287,8 @@ def main(argv=None) -> int:
         if attempt > 0:  # a restart started from the best of the earlier attempts
             params = np.asarray(best_attempt(work, k, attempt)["best_params"], float)
         while True:  # a stage that converges short of its criterion restarts from its best (new seed)
-            stage_preset = dataclasses.replace(start, params=params, objective=dataclasses.replace(obj, t_max=t_max))
+            stage_preset = dataclasses.replace(start, params=params, objective=obj)
+            stage_preset = dataclasses.replace(stage_preset, objective=objective_for(stage_preset, t_max))
             settings = OptimizeSettings(generations=a.final_generations if effort else a.stage_generations,
                                         seed=a.seed + 100 * attempt + k, sigma=a.sigma if k + attempt == 0 else a.restart_sigma,
                                         popsize=a.popsize, workers=a.workers, wall_time=max(1.0, t_end - time.time()),
