@@ -8,12 +8,13 @@ import re
 import sys
 from pathlib import Path
 
-from reflexcore.optimize import (OptimizeError, OptimizeSettings, best_of, check_checkpoint, command_line,
-                                 load_checkpoint, optimize_seeds, result_preset, seed_path)
+from reflexcore.optimize import (OptimizeError, OptimizeSettings, best_of, check_checkpoint, load_checkpoint,
+                                 optimize_seeds, seed_path)
 from reflexcore.preset import PresetError, load_preset, resolve_preset, save_preset
 from reflexcore.simulator import DEFAULT_TIMESTEP
 
 from .outputs import OutputError, check_output
+from .provenance import command_line, result_preset
 
 PROG = "reflexgait optimize"
 

@@ -18,8 +18,10 @@ import numpy as np
 import pytest
 
 from reflexcore import evaluate, optimize as opt, pathway
+from app.provenance import result_preset
 from reflexcore.optimize import (CheckpointError, OptimizationJob, OptimizeSettings, SchedulerError, load_checkpoint,
-                                 optimize, optimize_seeds, result_preset)
+                                 optimize, optimize_seeds)
+from reflexcore.optimize import backends, checkpoint as ckpt_mod
 from reflexcore.pathway import LOWER, UPPER
 from reflexcore.preset import load_preset, save_preset
 
@@ -270,7 +272,7 @@ def flaky_evaluate(P, preset, duration, timestep, marker_dir=None):
     if not key.exists():
         key.write_text("x")
         raise CommClosedError("simulated lost worker")
-    return opt._remote_evaluate(P, preset, duration, timestep)
+    return backends.remote_evaluate(P, preset, duration, timestep)
 
 
 def always_lost(P, preset, duration, timestep):
@@ -284,7 +286,7 @@ def test_dask_resubmits_lost_chunks(walk, cluster, tmp_path):
     rng = np.random.default_rng(5)
     P = pathway.clip_vector(walk.params + 0.1 * rng.standard_normal((6, 71)))
     fn = functools.partial(flaky_evaluate, marker_dir=str(tmp_path))
-    b = opt._DaskBackend(cluster.scheduler_address, walk, s, fn=fn)
+    b = backends.dask_backend(cluster.scheduler_address, walk, s, fn=fn)
     try:
         assert [sl.stop - sl.start for sl in b.chunks(6)] == [3, 3]
         got = b(P)
@@ -299,7 +301,7 @@ def test_dask_resubmits_lost_chunks(walk, cluster, tmp_path):
 
 
 def test_unreachable_scheduler(walk, monkeypatch):
-    monkeypatch.setattr(opt, "SCHEDULER_TIMEOUT", 2.0)
+    monkeypatch.setattr(backends, "SCHEDULER_TIMEOUT", 2.0)
     with socket.socket() as sk:
         sk.bind(("127.0.0.1", 0))
         port = sk.getsockname()[1]
@@ -393,13 +395,13 @@ def test_checkpoint_from_another_cma_build_is_refused(walk, reference, tmp_path)
 def test_restored_es_equals_the_running_one(walk, tmp_path):
     """Replaying the told costs rebuilds CMA-ES exactly: mean, step size and covariance bit for bit."""
     s = OptimizeSettings(generations=3, **REF)
-    es = opt._new_es(walk, s)
+    es = ckpt_mod._new_es(walk, s)
     rng = np.random.default_rng(0)
     costs = []
     for g in range(3):
         if g > 0:
             es.stop()
-        X = opt._ask(es, g)
+        X = ckpt_mod._ask(es, g)
         c = rng.normal(size=len(X)).tolist()
         es.tell(X, c)
         costs.append(c)
@@ -574,7 +576,7 @@ def test_cli_bad_checkpoints_and_scheduler(tmp_path, capsys, monkeypatch):
     assert cli(["initial_mean", "--checkpoint", str(ck), "--resume", "--popsize", "4", "--duration", "0.5",
                 "--seed", "2"]) == 2
     assert "made with seed 1, this run has seed 2" in capsys.readouterr().err
-    monkeypatch.setattr(opt, "SCHEDULER_TIMEOUT", 1.0)
+    monkeypatch.setattr(backends, "SCHEDULER_TIMEOUT", 1.0)
     with socket.socket() as sk:
         sk.bind(("127.0.0.1", 0))
         port = sk.getsockname()[1]
