@@ -12,17 +12,6 @@ import pytest
 CHROMIUM = os.environ.get("REFLEXGAIT_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking"]
 SCREENSHOTS = Path(__file__).resolve().parent.parent / "artifacts" / "screenshots"
-TOOLS = Path(__file__).resolve().parent.parent / "tools"
-
-
-@pytest.fixture(scope="session")
-def staged_search():
-    """tools/staged_search.py as a module (tools/ is not a package)."""
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("staged_search", TOOLS / "staged_search.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 @pytest.fixture(scope="session")

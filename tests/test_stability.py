@@ -96,50 +96,6 @@ def hop_period(preset) -> float:
     return analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell).stride_duration
 
 
-def test_stability_score_counts_the_time_after_a_fall_as_unstable(hop, staged_search):
-    """staged_search.stability_shaped: a candidate that falls at once (the initial mean, 0.8 s) ranks below
-    the hopper that survives the whole t_max, and the survivor's extra term is exactly weight x growth."""
-    import dataclasses
-    from reflexcore import evaluate
-    short = dataclasses.replace(hop, objective=dataclasses.replace(hop.objective, t_max=4.0))
-    P = np.stack([hop.params, load_preset("initial_mean").params])
-    ev = evaluate.evaluate_batch(P, short, nthread=1)
-    assert ev.t_sim[0] == pytest.approx(4.0) and ev.t_sim[1] < 1.0
-    zero = lambda P, ev: np.zeros(len(P))
-    s = staged_search.stability_shaped(short, zero, 10.0, nthread=1)(P, ev)
-    tw = stability.twin_growth(BatchSimulator(4, nthread=1), P, hop.qpos_si(), hop.qvel_si(), 4.0,
-                               seed=stability.probe_seeds(P))
-    assert tw.survival[0] == pytest.approx(4.0) and tw.survival[1] < 1.0
-    assert s[0] == pytest.approx(10.0 * np.clip(tw.growth[0], -1, stability.NO_ESTIMATE))
-    assert s[0] < s[1]
-    # over a 12 s horizon the hopper's twins fall (at ~4 s, README), and the lost time counts as unstable
-    t12 = stability.twin_growth(BatchSimulator(2, nthread=1), P[:1], hop.qpos_si(), hop.qvel_si(), 12.0,
-                                seed=stability.probe_seeds(P[:1]))
-    assert t12.survival[0] < 12.0
-    s12 = staged_search.stability_shaped(short, zero, 10.0, nthread=1, horizon=12.0, periodicity_weight=5.0)(P[:1], ev)
-    alive = t12.survival[0] / 12.0
-    assert s12[0] == pytest.approx(10.0 * (alive * np.clip(t12.growth[0], -1, 3) + (1 - alive) * stability.NO_ESTIMATE)
-                                   + 5.0 * (alive * min(t12.residual[0], 1.0) + (1 - alive) * stability.NO_RESIDUAL))
-    assert s12[0] > s[0]
-
-
-def test_several_probes_score_the_worst_direction(hop, staged_search):
-    """stability_shaped(probes=2): the growth term is the larger of the two directions' growths (seeds
-    probe_seeds and probe_seeds + 1), so one direction that misses the dominant multiplier cannot hide it."""
-    import dataclasses
-    from reflexcore import evaluate
-    short = dataclasses.replace(hop, objective=dataclasses.replace(hop.objective, t_max=3.0))
-    P = hop.params[None]
-    ev = evaluate.evaluate_batch(P, short, nthread=1)
-    zero = lambda P, ev: np.zeros(len(P))
-    k = stability.probe_seeds(P)
-    g = [stability.twin_growth(BatchSimulator(2, nthread=1), P, hop.qpos_si(), hop.qvel_si(), 3.0, seed=k + j).growth[0]
-         for j in (0, 1)]
-    assert g[0] != g[1]
-    s2 = staged_search.stability_shaped(short, zero, 10.0, nthread=1, probes=2)(P, ev)
-    assert s2[0] == pytest.approx(10.0 * np.clip(max(g), -1, stability.NO_ESTIMATE))
-
-
 def test_each_candidate_has_its_own_probe_and_a_per_row_seed_is_its_single_run(hop):
     """probe_seeds: the same for equal rows, different for different rows; twin_growth with per-row seeds
     gives each row what a run with that row's seed alone gives (no cross-talk between rows)."""
@@ -152,18 +108,6 @@ def test_each_candidate_has_its_own_probe_and_a_per_row_seed_is_its_single_run(h
     one = stability.twin_growth(BatchSimulator(2, nthread=1), other, hop.qpos_si(), hop.qvel_si(), 2.0, seed=int(k[1]))
     assert both.growth[1] == one.growth[0] and both.survival[1] == one.survival[0]
     assert both.growth[0] == both.growth[2]
-
-
-def test_staged_search_rejects_stability_options_it_would_ignore(capsys, staged_search):
-    """A negative weight, or a periodicity weight without the stability score, is a usage error naming
-    the option (exit 2), not a silently unshaped search."""
-    for argv, says in ((["--stability-weight", "-1"], "--stability-weight = -1.0 must be >= 0"),
-                       (["--periodicity-weight", "5"], "need --stability-weight > 0"),
-                       (["--stability-probes", "3"], "need --stability-weight > 0"),
-                       (["--stability-weight", "1", "--stability-probes", "0"], "--stability-probes = 0 must be >= 1")):
-        with pytest.raises(SystemExit) as e:
-            staged_search.main(["hop_fwd", "out.toml", *argv])
-        assert e.value.code == 2 and says in capsys.readouterr().err
 
 
 def test_perturbed_start_adds_si_velocities_and_start_basin_is_deterministic():

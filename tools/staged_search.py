@@ -1,194 +1,18 @@
-"""Staged CMA-ES gait search on top of reflexcore.optimize (FEASIBILITY.md's recipe).
+"""Command line of the staged CMA-ES gait search (reflexcore.search: the recipe, its scores and stages).
 
-Stages lengthen t_max (default 3, 6, 12, 20, 30 s) with the effort term off (w_act = 0); a stage
-ends when the best candidate so far survives the stage's t_max at >= 50% of the target speed
-(sv = 0) or >= 0.5 m/s in the right direction (sv = +-1; --speed-fraction). A stage attempt that ends short of
-it (--stage-generations, the sigma floor, convergence) restarts from its best with a new seed, unless
---keep-at-limit ends the stage at --stage-generations and goes on from its best. A final
-stage runs the preset's full objective (effort on) for --final-generations; its result replaces the
-effort-free survivor only if it still passes the last criterion (the full objective can prefer a
-fall before the effort window, FEASIBILITY.md's trap). Every stage is a
-checkpointed `optimize()` run: re-running the same command continues where it stopped. The result
-is written as a preset with the whole stage history in [meta.search], restarted attempts included
-(`abandoned`, counted in `generations_with_abandoned` and `wall_s_with_abandoned`).
-
---speed-weight K (> 1) ranks the sv = 0 lengthening stages by K |1 - v/v_tgt| + (1 - t_sim/t_max):
-with the paper's K = 1 the search traded speed for survival (0.36 m/s at 16 s); with K = 4 it kept
-1.2 m/s and found the 30 s walk_fwd preset.
-
-For the speed objectives of hopping and running (sv = +-1: J = -+d/t_max), a candidate that lunges
-and falls beats one that survives standing, so their lengthening stages can use the target-speed
-objective instead (--early-v-tgt), which rewards survival at speed. Their criterion is then a
-fraction of that v_tgt (--speed-fraction 0.5 with --early-v-tgt 3 asks for 1.5 m/s).
-
---late-speed T0 measures the speed of those stages from T0 (s) on: the whole-body COM's travel over
-[T0, end], which is what `reflexgait simulate`'s velocity (over whole strides after the first third)
-measures, rather than d / t_max with its start-up transient (the run: 2.998 against 2.934 m/s).
---stride-criterion makes the criterion that velocity itself (gait analysis of a recorded run).
-
-Usage: python tools/staged_search.py PRESET OUT.toml [--seed S] [--workers N] [--hours H] [--workdir D]
+Usage: python tools/staged_search.py PRESET OUT.toml [--seed S] [--workers N] [--hours H] [--workdir D] ...
+Each option is a field of reflexcore.search.SearchPlan (--field-name); see that module for what they do.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
+import re
 import shlex
 import sys
-import threading
-import time
-from pathlib import Path
 
-import mujoco
-import numpy as np
-
-from reflexcore import gait, pathway, stability
-from reflexcore.evaluate import evaluate_batch
-from reflexcore.names import COORDS
-from reflexcore.objective import PENALTY, cost_terms
-from reflexcore.optimize import OptimizeSettings, load_checkpoint, optimize
-from reflexcore.preset import load_preset, objective_for, save_preset
-from reflexcore.simulator import BatchSimulator, simulate
-
-
-def good_enough(preset, params, t_max: float, fraction: float, stride: bool = False) -> tuple[bool, float, float, float]:
-    """(passes, t_sim, velocity, J) of params under the stage objective: survives t_max at speed
-    (>= fraction of the target speed for sv = 0, >= fraction m/s in the right direction for sv = +-1).
-    The speed is d / t_max, or with `stride` gait.analyze's mean velocity over whole strides (what
-    `reflexgait simulate` reports and the gait rows test)."""
-    obj = preset.objective
-    if stride:  # one recorded run gives both the outcome and the strides
-        r = simulate(params, preset.qpos_si(), preset.qvel_si(), t_max)
-        t_sim, j = float(r.t_sim), float(cost_terms(r.distance, r.t_sim, r.effort, obj)[0])
-        v = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell).mean_velocity
-        v = v if np.isfinite(v) else 0.0
-    else:
-        ev = evaluate_batch(params[None, :], preset, nthread=1)
-        t_sim, v, j = float(ev.t_sim[0]), float(ev.distance[0]) / t_max, float(ev.cost[0])
-    sign, need = (np.sign(obj.v_tgt), fraction * abs(obj.v_tgt)) if obj.sv == 0 else (obj.sv, fraction)
-    return bool(t_sim >= t_max - 1e-6 and sign * v >= need), t_sim, v, j
-
-
-def speed_shaped(obj, weight: float, late_from: float | None = None):
-    """A score(P, evaluation) for optimize(): the sv = 0 cost with its speed term weighted by `weight`.
-    With late_from (s) the speed is the COM's over [late_from, end] (ev.late_distance) for a candidate
-    that lasts > late_from + 2 s, the objective's v_mean otherwise.
-
-    The paper's J_vel = |1 - v_mean/v_tgt| + (1 - t_sim/t_max) ranks a slow survivor (0.36 m/s) above a
-    walker at the target speed that falls in the first quarter of t_max; weight K > 1 reverses that, so stages lengthen survival at
-    speed. Non-finite outcomes keep the objective's PENALTY. None when it would change nothing."""
-    if obj.sv != 0 or (weight == 1.0 and late_from is None):
-        return None
-
-    def score(P, ev):
-        t_sim = np.asarray(ev.t_sim, float)
-        survival = 1.0 - t_sim / obj.t_max
-        speed = np.asarray(ev.j_vel, float) - survival
-        if late_from is not None:
-            late = t_sim > late_from + 2.0
-            v = np.asarray(ev.late_distance, float) / np.where(late, t_sim - late_from, 1.0)
-            speed = np.where(late, np.abs(1.0 - v / obj.v_tgt), speed)
-        j = obj.w_vel * (weight * speed + survival)
-        return np.where(np.isfinite(j) & (np.asarray(ev.cost) < PENALTY), j, ev.cost)
-    return score
-
-
-def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, aggregate: str = "mean",
-           state_noise: float = 0.0, late_from: float | None = None):
-    """A score(P, ev) combining (mean, or max = worst) base_score over the candidate and n fixed perturbations of it,
-    P + noise * E_j clipped to the bounds (E_j standard normal, drawn once from `seed`), so a
-    knife-edge gait that falls after a 0.001 change of one gain ranks below a robust one. With
-    state_noise > 0 each variant also starts from initial velocities + state_noise * D_j (m/s and
-    rad/s, D_j standard normal): a gait must then have a basin of attraction, not one trajectory.
-    late_from: measure the variants' late COM travel too (for a base_score that uses it)."""
-    rng = np.random.RandomState(seed)
-    E = rng.randn(n, pathway.N_PARAMS)
-    D = rng.randn(n, len(COORDS)) * state_noise
-    variants = [stability.perturbed_start(preset, dj) for dj in D]
-
-    def score(P, ev):
-        scores = [base_score(P, ev)]
-        for e, vp in zip(E, variants):
-            Pj = pathway.clip_vector(P + noise * e)
-            scores.append(base_score(Pj, evaluate_batch(Pj, vp, nthread=nthread, late_from=late_from)))
-        return np.max(scores, axis=0) if aggregate == "max" else np.mean(scores, axis=0)
-    return score
-
-
-def stability_shaped(preset, base_score, weight: float, nthread: int, horizon: float | None = None,
-                     periodicity_weight: float = 0.0, probes: int = 1):
-    """A score(P, ev): base_score + weight x the stride-to-stride growth of a tiny perturbation
-    (reflexcore.stability: log|Floquet multiplier|, clipped to [-1, NO_ESTIMATE]), so that among
-    candidates that survive equally long, the one nearer a stable limit cycle ranks first. A chaotic
-    hop (growth ~1 per hop, fall-time spread 2.8-4.3 s under 0.001 noise) is otherwise only luck.
-    The twins run to `horizon` (s, default the stage's t_max; longer, so that a stage cannot be
-    passed by a gait tuned to fall just after its t_max), and the part of it after the first twin
-    falls counts as NO_ESTIMATE growth: a candidate that falls at once with twins that agree must
-    not beat a long survivor. Each candidate is probed along its own direction (probe_seeds), so
-    the search cannot learn one direction that hides the growth. periodicity_weight adds that
-    weight x the first twin's cycle_residual (capped at NO_RESIDUAL; the lost time again counts as
-    NO_RESIDUAL): a drift both twins share. With probes > 1 each candidate is probed along that many
-    directions and the worst (largest growth, earliest fall, largest residual) counts: one direction
-    can miss the dominant multiplier (hop_fwd 0.47 and 0.59 along two, 1.05 along a third)."""
-    sims = {}
-    h = float(horizon or preset.objective.t_max)
-
-    def score(P, ev):
-        n = P.shape[0]
-        if n not in sims:
-            sims[n] = BatchSimulator(2 * n, nthread=nthread)
-        seeds = stability.probe_seeds(P)
-        tws = [stability.twin_growth(sims[n], P, preset.qpos_si(), preset.qvel_si(), h, seed=(seeds + j) % 2**32)
-               for j in range(probes)]
-        g = np.clip(np.max([tw.growth for tw in tws], axis=0), -1.0, stability.NO_ESTIMATE)
-        r = np.minimum(np.max([tw.residual for tw in tws], axis=0), stability.NO_RESIDUAL)
-        alive = np.clip(np.min([tw.survival for tw in tws], axis=0) / h, 0.0, 1.0)
-        return (base_score(P, ev) + weight * (alive * g + (1.0 - alive) * stability.NO_ESTIMATE)
-                + periodicity_weight * (alive * r + (1.0 - alive) * stability.NO_RESIDUAL))
-    return score
-
-
-def attempt_checkpoint(work: Path, k: int, attempt: int) -> Path:
-    """Where attempt `attempt` of stage k keeps its optimize() checkpoint."""
-    return work / f"stage{k}.{attempt}.ckpt"
-
-
-def earlier_attempts(work: Path, k: int, attempt: int) -> list[tuple[int, dict]]:
-    """(j, checkpoint state) of stage k's attempts j < `attempt` that left a checkpoint."""
-    return [(j, load_checkpoint(c)) for j in range(attempt) if (c := attempt_checkpoint(work, k, j)).exists()]
-
-
-def best_attempt(work: Path, k: int, attempt: int) -> dict | None:
-    """The checkpoint state of the best (lowest J) of stage k's attempts before `attempt`, or None."""
-    return min((st for _, st in earlier_attempts(work, k, attempt)), key=lambda st: st["best_cost"], default=None)
-
-
-def abandoned_attempts(work: Path, history: list[dict]) -> list[dict]:
-    """The attempts that restarted before each recorded one (stage k's attempts 0..attempt-1), from their
-    checkpoints: provenance counts the compute they took, not only the attempts that were kept."""
-    return [{"stage": r["stage"], "attempt": j, "generations": int(st["generation"]),
-             "evaluations": int(st["evaluations"]), "wall_s": round(float(st["wall_s"]), 1),
-             "stop": st["stop_reason"], "J": float(st["best_cost"])}
-            for r in history for j, st in earlier_attempts(work, r["stage"], r["attempt"])]
-
-
-def stage_score(stage_preset, a, k):
-    """The score of a lengthening stage: speed-weighted, averaged over perturbed variants and plus the
-    stability terms if asked."""
-    base = speed_shaped(stage_preset.objective, a.speed_weight, a.late_speed)
-    if a.robust_variants <= 0 and a.stability_weight <= 0:
-        return base
-    if base is None:
-        base = lambda P, ev: np.asarray(ev.cost, float)
-    if a.robust_variants > 0:
-        base = robust(stage_preset, base, a.robust_variants, a.robust_noise, seed=1000 + a.seed + k,
-                      nthread=a.workers or 1, aggregate=a.robust_aggregate, state_noise=a.robust_state_noise,
-                      late_from=a.late_speed)
-    if a.stability_weight > 0:
-        base = stability_shaped(stage_preset, base, a.stability_weight, nthread=a.workers or 1,
-                                horizon=max(a.stability_horizon, stage_preset.objective.t_max),
-                                periodicity_weight=a.periodicity_weight, probes=a.stability_probes)
-    return base
+from reflexcore.preset import PresetError, load_preset
+from reflexcore.search import SearchPlan, run_search
 
 
 def main(argv=None) -> int:
@@ -249,128 +73,21 @@ def main(argv=None) -> int:
                     help="stage criteria test the velocity over whole strides (gait analysis, as `reflexgait simulate`) "
                          "instead of d / t_max")
     a = ap.parse_args(argv)
-    for name in ("stability_weight", "periodicity_weight", "stability_horizon", "robust_noise", "robust_state_noise"):
-        if getattr(a, name) < 0:
-            ap.error(f"--{name.replace('_', '-')} = {getattr(a, name)} must be >= 0")
-    if a.stability_weight == 0 and (a.periodicity_weight > 0 or a.stability_horizon > 0 or a.stability_probes != 1):
-        ap.error("--periodicity-weight, --stability-horizon and --stability-probes need --stability-weight > 0")
-    if a.stability_probes < 1:
-        ap.error(f"--stability-probes = {a.stability_probes} must be >= 1")
-    if a.robust_variants == 0 and a.robust_state_noise > 0:
-        ap.error("--robust-state-noise needs --robust-variants > 0")
-    stages = [float(x) for x in a.stages.split(",")]
-    if a.late_speed is not None:
-        shortest = min(stages)
-        if not 0 < a.late_speed < shortest - 2.0:
-            ap.error(f"--late-speed = {a.late_speed} must be in (0, {shortest - 2.0:g}) s: more than 2 s before "
-                     f"the shortest stage's t_max ({shortest:g} s)")
-    start = load_preset(a.preset)
-    if a.late_speed is not None and start.objective.sv != 0 and a.early_v_tgt is None:
-        ap.error(f"--late-speed needs target-speed stages: {start.name}'s objective maximises speed (sv = "
-                 f"{start.objective.sv:+d}), so give --early-v-tgt")
-    out = Path(a.out)
-    work = Path(a.workdir or out.parent / f"search-{start.name}-s{a.seed}")
-    work.mkdir(parents=True, exist_ok=True)
-    status_file = work / "stages.json"
-    done = json.loads(status_file.read_text()) if status_file.exists() else []
-    t_end = time.time() + a.hours * 3600
-    plan = [(t, False) for t in stages] + [(stages[-1], True)]
-    params = np.array(done[-1]["params"]) if done else start.params.copy()
-    for k, (t_max, effort) in enumerate(plan):
-        if k < len(done):
-            continue
-        obj = start.objective if effort else dataclasses.replace(start.objective, w_act=0.0)
-        if not effort and a.early_v_tgt is not None and start.objective.sv != 0:
-            obj = dataclasses.replace(obj, sv=0, v_tgt=a.early_v_tgt)
-        # continue the latest attempt of this stage if an earlier call left checkpoints
-        attempt = max([int(c.suffixes[0][1:]) for c in work.glob(f"stage{k}.*.ckpt")], default=0)
-        if attempt > 0:  # a restart started from the best of the earlier attempts
-            params = np.asarray(best_attempt(work, k, attempt)["best_params"], float)
-        while True:  # a stage that converges short of its criterion restarts from its best (new seed)
-            stage_preset = dataclasses.replace(start, params=params, objective=obj)
-            stage_preset = dataclasses.replace(stage_preset, objective=objective_for(stage_preset, t_max))
-            settings = OptimizeSettings(generations=a.final_generations if effort else a.stage_generations,
-                                        seed=a.seed + 100 * attempt + k, sigma=a.sigma if k + attempt == 0 else a.restart_sigma,
-                                        popsize=a.popsize, workers=a.workers, wall_time=max(1.0, t_end - time.time()),
-                                        window=a.window, late_from=None if effort else a.late_speed)
-            stop = threading.Event()
-            reached = {}
-            checked = {}  # the criterion depends only on the best so far: simulate each new best once
-
-            def progress(ev, _p=stage_preset, _t=t_max, _eff=effort):
-                if ev.get("done"):
-                    return
-                if _eff:
-                    if ev["generation"] % 5 == 0:
-                        print(f"[stage {k} full objective] gen {ev['generation']} best {ev['best']:.3f} sigma {ev['sigma']:.3f}", flush=True)
-                    return
-                if ev["sigma"] < a.min_sigma:  # collapsed without reaching the criterion: restart wider
-                    print(f"[stage {k}.{attempt}] sigma {ev['sigma']:.4f} < {a.min_sigma}: restarting", flush=True)
-                    stop.set()
-                    return
-                if checked.get("best") != ev["best"]:
-                    checked.update(best=ev["best"], result=good_enough(_p, np.asarray(ev["best_params"]), _t, a.speed_fraction,
-                                                                       a.stride_criterion))
-                elif ev["generation"] % 5:
-                    return
-                ok, t_sim, v, _ = checked["result"]
-                print(f"[stage {k}.{attempt} t_max={_t:g}] gen {ev['generation']} best {ev['best']:.3f} "
-                      f"t_sim {t_sim:.2f} v {v:.2f} sigma {ev['sigma']:.3f}", flush=True)
-                if ok and not a.refine:
-                    reached.update(generation=ev["generation"], t_sim=t_sim, v=v)
-                    stop.set()
-
-            ckpt = attempt_checkpoint(work, k, attempt)
-            res = optimize(stage_preset, settings, checkpoint=ckpt, resume=ckpt.exists(),
-                           log_csv=ckpt.with_suffix(".csv"), progress=progress, stop_event=stop,
-                           score=None if effort else stage_score(stage_preset, a, k))
-            # a restart that ends worse than an earlier attempt of this stage continues from that one's best
-            best_earlier = best_attempt(work, k, attempt)
-            if best_earlier is not None and best_earlier["best_cost"] < res.best_cost:
-                params, best_j = np.asarray(best_earlier["best_params"], float), float(best_earlier["best_cost"])
-                print(f"stage {k}.{attempt}: J {res.best_cost:.3f} worse than an earlier attempt's "
-                      f"{best_earlier['best_cost']:.3f}; keeping that one", flush=True)
-            else:
-                params, best_j = res.best_params, res.best_cost
-            ok, t_sim, v, _ = good_enough(stage_preset, params, t_max, a.speed_fraction, a.stride_criterion)
-            if effort and not ok:  # the full objective may prefer an early fall (no effort counted)
-                print(f"stage {k} (full objective): its best falls or is slow (t_sim {t_sim:.2f} s, v {v:.2f} m/s); "
-                      f"keeping the effort-free survivor", flush=True)
-                params = np.asarray(done[-1]["params"], float)
-                ok, t_sim, v, best_j = good_enough(stage_preset, params, t_max, a.speed_fraction,
-                                                   a.stride_criterion)  # J: full objective
-            record = {"stage": k, "attempt": attempt, "t_max": t_max, "effort": effort, "seed": settings.seed,
-                      "J": best_j, "speed_weight": 1.0 if effort or obj.sv != 0 else a.speed_weight,
-                      "generations": res.generations, "evaluations": res.evaluations,
-                      "wall_s": round(res.wall_s, 1), "stop": "criterion" if reached else res.stop_reason,
-                      "t_sim": t_sim, "velocity": v, "params": params.tolist()}
-            history = [{kk: vv for kk, vv in r.items() if kk != "params"} for r in done + [record]]
-            cmd = "python tools/staged_search.py " + " ".join(shlex.quote(x) for x in (argv or sys.argv[1:]))
-            dropped = abandoned_attempts(work, history)
-            gens, wall = sum(r["generations"] for r in history), sum(r["wall_s"] for r in history)
-            meta = {**start.meta, "search": {
-                "command": cmd, "seed": a.seed, "mujoco": mujoco.__version__, "stages": history, "generations": int(gens),
-                "evaluations": int(sum(r["evaluations"] for r in history)), "wall_s": round(wall, 1),
-                "J_final_stage": best_j, "abandoned": dropped,
-                "generations_with_abandoned": int(gens + sum(r["generations"] for r in dropped)),
-                "wall_s_with_abandoned": round(wall + sum(r["wall_s"] for r in dropped), 1)}}
-            save_preset(dataclasses.replace(start, params=params, meta=meta), out)
-            print(f"stage {k}.{attempt} ({t_max:g} s, effort {'on' if effort else 'off'}): J {best_j:.3f} "
-                  f"t_sim {t_sim:.2f} v {v:.2f} after {res.generations} generations ({record['stop']}); wrote {out}",
-                  flush=True)
-            done.append(record)
-            status_file.write_text(json.dumps(done))
-            if reached or (effort and res.stop_reason != "wall_time") or (a.keep_at_limit and res.stop_reason == "generations"):
-                break
-            if res.stop_reason == "wall_time" or time.time() >= t_end:  # no restart past the budget
-                done.pop()
-                status_file.write_text(json.dumps(done))
-                print(f"--hours {a.hours:g} spent in stage {k}; re-run the command to continue", flush=True)
-                return 0  # the checkpoints continue this stage next time
-            done.pop()  # not reached: the attempt is history only through its checkpoint
-            status_file.write_text(json.dumps(done))
-            attempt += 1
-    return 0
+    try:
+        start = load_preset(a.preset)
+        stages = [float(x) for x in a.stages.split(",")]
+    except (PresetError, ValueError) as e:
+        ap.error(str(e))
+    fields = {k: v for k, v in vars(a).items() if k not in ("preset", "out", "workdir", "stages")}
+    plan = SearchPlan(stages=stages, **fields)
+    try:
+        plan.validate(start)
+    except ValueError as e:  # field names -> the options that set them
+        names = {f.name for f in dataclasses.fields(SearchPlan)}
+        ap.error(re.sub(r"\b[a-z]+(?:_[a-z0-9]+)+\b",
+                        lambda m: "--" + m.group(0).replace("_", "-") if m.group(0) in names else m.group(0), str(e)))
+    command = "python tools/staged_search.py " + " ".join(shlex.quote(x) for x in (argv or sys.argv[1:]))
+    return run_search(start, a.out, plan, work=a.workdir, command=command)
 
 
 if __name__ == "__main__":

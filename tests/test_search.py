@@ -1,0 +1,257 @@
+"""reflexcore.search: the staged search's scores (speed-shaped, robust, stability-shaped), its stage
+criterion, the plan's validation, and the staging end to end on short stages."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from reflexcore import evaluate, pathway, search, stability
+from reflexcore.preset import load_preset, objective_for
+from reflexcore.search import SearchPlan
+from reflexcore.simulator import BatchSimulator
+
+ROOT = Path(__file__).resolve().parent.parent
+QUIET = lambda message: None  # noqa: E731 - the search's progress lines are not under test
+
+
+@pytest.fixture(scope="module")
+def walk():
+    return load_preset("initial_mean")
+
+
+@pytest.fixture(scope="module")
+def hop():
+    return load_preset("hop_fwd")
+
+
+def test_stability_score_counts_the_time_after_a_fall_as_unstable(hop):
+    """search.stability_shaped: a candidate that falls at once (the initial mean, 0.8 s) ranks below
+    the hopper that survives the whole t_max, and the survivor's extra term is exactly weight x growth."""
+    short = dataclasses.replace(hop, objective=objective_for(hop, 4.0))
+    P = np.stack([hop.params, load_preset("initial_mean").params])
+    ev = evaluate.evaluate_batch(P, short, nthread=1)
+    assert ev.t_sim[0] == pytest.approx(4.0) and ev.t_sim[1] < 1.0
+    zero = lambda P, ev: np.zeros(len(P))
+    s = search.stability_shaped(short, zero, 10.0, nthread=1)(P, ev)
+    tw = stability.twin_growth(BatchSimulator(4, nthread=1), P, hop.qpos_si(), hop.qvel_si(), 4.0,
+                               seed=stability.probe_seeds(P))
+    assert tw.survival[0] == pytest.approx(4.0) and tw.survival[1] < 1.0
+    assert s[0] == pytest.approx(10.0 * np.clip(tw.growth[0], -1, stability.NO_ESTIMATE))
+    assert s[0] < s[1]
+    # over a 12 s horizon the hopper's twins fall (at ~4 s, README), and the lost time counts as unstable
+    t12 = stability.twin_growth(BatchSimulator(2, nthread=1), P[:1], hop.qpos_si(), hop.qvel_si(), 12.0,
+                                seed=stability.probe_seeds(P[:1]))
+    assert t12.survival[0] < 12.0
+    s12 = search.stability_shaped(short, zero, 10.0, nthread=1, horizon=12.0, periodicity_weight=5.0)(P[:1], ev)
+    alive = t12.survival[0] / 12.0
+    assert s12[0] == pytest.approx(10.0 * (alive * np.clip(t12.growth[0], -1, 3) + (1 - alive) * stability.NO_ESTIMATE)
+                                   + 5.0 * (alive * min(t12.residual[0], 1.0) + (1 - alive) * stability.NO_RESIDUAL))
+    assert s12[0] > s[0]
+
+
+def test_several_probes_score_the_worst_direction(hop):
+    """stability_shaped(probes=2): the growth term is the larger of the two directions' growths (seeds
+    probe_seeds and probe_seeds + 1), so one direction that misses the dominant multiplier cannot hide it."""
+    short = dataclasses.replace(hop, objective=objective_for(hop, 3.0))
+    P = hop.params[None]
+    ev = evaluate.evaluate_batch(P, short, nthread=1)
+    zero = lambda P, ev: np.zeros(len(P))
+    k = stability.probe_seeds(P)
+    g = [stability.twin_growth(BatchSimulator(2, nthread=1), P, hop.qpos_si(), hop.qvel_si(), 3.0, seed=k + j).growth[0]
+         for j in (0, 1)]
+    assert g[0] != g[1]
+    s2 = search.stability_shaped(short, zero, 10.0, nthread=1, probes=2)(P, ev)
+    assert s2[0] == pytest.approx(10.0 * np.clip(max(g), -1, stability.NO_ESTIMATE))
+
+
+@pytest.mark.parametrize("plan, says", [
+    (dict(stability_weight=-1.0), "stability_weight = -1.0 must be >= 0"),
+    (dict(periodicity_weight=5.0), "need stability_weight > 0"),
+    (dict(stability_probes=3), "need stability_weight > 0"),
+    (dict(stability_weight=1.0, stability_probes=0), "stability_probes = 0 must be >= 1"),
+    (dict(robust_state_noise=0.1), "robust_state_noise needs robust_variants > 0"),
+    (dict(robust_variants=2, robust_noise=-0.1), "robust_noise = -0.1 must be >= 0"),
+])
+def test_plan_rejects_options_it_would_ignore(plan, says):
+    """A negative weight or noise, or an option whose companion is off, is refused naming the field,
+    not run as a silently unshaped search."""
+    with pytest.raises(ValueError, match=re.escape(says)):
+        SearchPlan(**plan).validate(load_preset("hop_fwd"))
+
+
+@pytest.mark.parametrize("plan, says", [
+    (dict(stages=[10.0, 30.0], late_speed=8.5, early_v_tgt=3.0), "late_speed = 8.5 must be in (0, 8) s"),
+    (dict(stages=[30.0], late_speed=10.0), "late_speed needs target-speed stages: run's"),
+])
+def test_plan_refuses_a_late_speed_it_could_not_use(plan, says):
+    """late_speed must leave more than 2 s of the shortest stage to measure, and needs target-speed
+    stages (a speed objective such as the run's ranks by d / t_max unless early_v_tgt is given)."""
+    with pytest.raises(ValueError, match=re.escape(says)):
+        SearchPlan(**plan).validate(load_preset("run"))
+
+
+def test_command_line_names_the_options(capsys):
+    """tools/staged_search.py turns a plan's field names into its options in a usage error."""
+    r = subprocess.run([sys.executable, str(ROOT / "tools" / "staged_search.py"), "hop_fwd", "out.toml",
+                        "--robust-state-noise", "0.1"], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 2 and "--robust-state-noise needs --robust-variants > 0" in r.stderr
+
+
+def test_speed_shaped_score_prefers_survival_at_speed(walk):
+    """With K = 4 a walker at 1.2 m/s that falls at a quarter of t_max beats a 0.36 m/s survivor, which the
+    paper's J (K = 1) ranks first; K = 1 and the speed objectives give no shaping."""
+    from reflexcore.objective import cost_terms
+    obj = walk.objective.__class__(w_vel=100, v_tgt=1.2, sv=0, w_act=0, t_max=10)
+    d, t = np.array([0.36 * 10, 1.2 * 2.5]), np.array([10.0, 2.5])
+    j, jv, ja = cost_terms(d, t, np.zeros(2), obj)
+    ev = evaluate.Evaluation(j, jv, ja, d, t, np.zeros(2), np.zeros(2, int))
+    assert j[0] < j[1]  # the paper's J: the slow survivor wins
+    shaped = search.speed_shaped(obj, 4.0)(None, ev)
+    assert shaped[1] < shaped[0]
+    np.testing.assert_allclose(shaped, 100 * (4 * np.abs(1 - d / np.maximum(t, 2) / 1.2) + 1 - t / 10))
+    assert search.speed_shaped(obj, 1.0) is None
+
+
+def test_speed_shaped_late_speed_ranks_by_the_limit_cycle_speed(walk):
+    """speed_shaped(late_from=T0): a candidate lasting > T0 + 2 s is ranked by its COM speed over [T0, end]
+    (ev.late_distance / (t_sim - T0)), not by d / t_max with its start-up transient; one that falls
+    sooner keeps the objective's v_mean. A slow start with a faster cycle then wins."""
+    from reflexcore.objective import cost_terms
+    obj = walk.objective.__class__(w_vel=100, v_tgt=3.0, sv=0, w_act=0, t_max=30)
+    d, t = np.array([2.95 * 30, 2.90 * 30, 3.0 * 11]), np.array([30.0, 30.0, 11.0])
+    late = np.array([2.95 * 20, 2.99 * 20, 3.0 * 1])  # candidate 1: slower start, faster cycle
+    j, jv, ja = cost_terms(d, t, np.zeros(3), obj)
+    ev = evaluate.Evaluation(j, jv, ja, d, t, np.zeros(3), np.zeros(3, int), late)
+    plain = search.speed_shaped(obj, 6.0)(None, ev)
+    shaped = search.speed_shaped(obj, 6.0, late_from=10.0)(None, ev)
+    assert plain[0] < plain[1] and shaped[1] < shaped[0]
+    np.testing.assert_allclose(shaped[:2], 100 * 6 * np.abs(1 - late[:2] / 20 / 3.0))
+    np.testing.assert_allclose(shaped[2], plain[2])  # fell within T0 + 2 s: v_mean as before
+    assert search.speed_shaped(obj, 1.0, late_from=10.0) is not None
+
+
+def test_robust_variants_measure_the_late_speed_too(walk):
+    """robust(late_from=T0) hands every perturbed variant's late COM travel to a late-speed score: the
+    mean equals the score of each variant evaluated on its own with late_from."""
+    w = load_preset("walk_fwd")  # walks the 3 s, so its late speed counts (t_sim > late_from + 2 s)
+    short = dataclasses.replace(w, objective=dataclasses.replace(w.objective, t_max=3.0, w_act=0.0))
+    base = search.speed_shaped(short.objective, 4.0, late_from=0.5)
+    P = w.params[None]
+    ev = evaluate.evaluate_batch(P, short, nthread=1, late_from=0.5)
+    assert ev.t_sim[0] == 3.0 and base(P, ev)[0] != search.speed_shaped(short.objective, 4.0)(P, ev)[0]
+    got = search.robust(short, base, 2, 0.01, seed=4, nthread=1, late_from=0.5)(P, ev)
+    E = np.random.RandomState(4).randn(2, 71)
+    each = [base(Pj, evaluate.evaluate_batch(Pj, short, nthread=1, late_from=0.5))
+            for Pj in (pathway.clip_vector(P + 0.01 * e) for e in E)]
+    np.testing.assert_allclose(got, (base(P, ev) + sum(each)) / 3)
+
+
+def test_stride_criterion_tests_the_velocity_that_simulate_reports():
+    """good_enough(stride=True) passes on gait.analyze's velocity over whole strides (the gait rows'),
+    not on d / t_max: the shipped run's 30 s d / t_max is below its stride velocity."""
+    shipped = load_preset("run")
+    run = dataclasses.replace(shipped, objective=dataclasses.replace(shipped.objective, sv=0, v_tgt=3.0))
+    ok_d, t_d, v_d, _ = search.good_enough(run, run.params, 30.0, 0.99)
+    ok_s, t_s, v_s, _ = search.good_enough(run, run.params, 30.0, 0.99, stride=True)
+    assert t_d == t_s == 30.0 and v_d < 0.99 * 3.0 <= v_s and not ok_d and ok_s
+    from reflexcore.simulator import simulate
+    from reflexcore import gait
+    r = simulate(run.params, run.qpos_si(), run.qvel_si(), 30.0)
+    assert v_s == gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell).mean_velocity
+
+
+def test_robust_score_is_the_mean_over_fixed_perturbations(walk):
+    """search.robust: the candidate's score averaged with n perturbed copies (same noise every call)."""
+    short = dataclasses.replace(walk, objective=objective_for(walk, 0.6))
+    base = lambda P, ev: np.asarray(ev.distance, float)
+    score = search.robust(short, base, 2, 0.05, seed=7, nthread=1)
+    P = walk.params[None]
+    ev = evaluate.evaluate_batch(P, short, nthread=1)
+    E = np.random.RandomState(7).randn(2, 71)
+    variants = [evaluate.evaluate_batch(pathway.clip_vector(P + 0.05 * e), short, nthread=1).distance for e in E]
+    assert all(abs(v[0] - ev.distance[0]) > 1e-3 for v in variants)  # the perturbations matter
+    got = score(P, ev)
+    np.testing.assert_allclose(got, (ev.distance + sum(variants)) / 3)
+    np.testing.assert_array_equal(score(P, ev), got)
+
+
+def test_robust_state_noise_starts_each_variant_from_perturbed_velocities(walk):
+    """search.robust(state_noise=S): variant j runs the same parameters from the initial velocities
+    + S D_j (m/s, rad/s), D_j drawn once after the parameter noise, and the score is their mean."""
+    from reflexcore.stability import perturbed_start  # its unit conversion: tests/test_stability.py
+    short = dataclasses.replace(walk, objective=objective_for(walk, 0.6))
+    base = lambda P, ev: np.asarray(ev.distance, float)
+    P = walk.params[None]
+    ev = evaluate.evaluate_batch(P, short, nthread=1)
+    rng = np.random.RandomState(3)
+    rng.randn(2, 71)
+    D = rng.randn(2, 9) * 0.2
+    dist = [evaluate.evaluate_batch(P, perturbed_start(short, d), nthread=1).distance for d in D]
+    assert all(abs(x[0] - ev.distance[0]) > 1e-3 for x in dist)  # the start matters
+    got = search.robust(short, base, 2, 0.0, seed=3, nthread=1, state_noise=0.2)(P, ev)
+    np.testing.assert_allclose(got, (ev.distance + sum(dist)) / 3)
+
+
+def test_staged_search_passes_a_stage_at_its_first_new_best_and_records_its_speed_weight(tmp_path):
+    """End to end on hop_fwd: its lengthening stage (--early-v-tgt, so sv = 0) is passed by generation 1's
+    best (the criterion is tested on every new best, not every 5th generation), its record says the
+    speed weight it used (2, not 1), and the written preset keeps the paper's Hop Fwd objective and names
+    the MuJoCo build."""
+    import json
+    out = tmp_path / "hop.toml"
+    plan = SearchPlan(stages=[0.4], popsize=4, workers=1, sigma=0.001, early_v_tgt=1.2, speed_weight=2.0,
+                      speed_fraction=0.1, final_generations=1, hours=0.1)
+    rc = search.run_search(load_preset("hop_fwd"), out, plan, work=tmp_path / "work", log=QUIET)
+    assert rc == 0
+    lengthen, final = json.loads((tmp_path / "work" / "stages.json").read_text())
+    assert (lengthen["stop"], lengthen["generations"], lengthen["speed_weight"]) == ("criterion", 1, 2.0)
+    assert lengthen["t_sim"] >= 0.4 - 1e-6 and lengthen["velocity"] >= 0.12
+    assert final["effort"] and final["speed_weight"] == 1.0
+    shipped = load_preset(out)
+    assert shipped.objective == load_preset("hop_fwd").objective
+    assert [s["stage"] for s in shipped.meta["search"]["stages"]] == [0, 1]
+    assert shipped.meta["search"]["mujoco"] == mujoco.__version__  # the build that made the trajectories
+
+
+def test_staged_search_provenance_counts_the_attempts_it_restarted(tmp_path):
+    """A stage whose criterion is out of reach restarts until --hours is spent, then the call returns (it
+    used to restart forever). The written preset's meta lists every restarted attempt from its checkpoint
+    (1 generation each here) and adds them to the totals: provenance does not hide dropped attempts."""
+    out = tmp_path / "hop.toml"
+    plan = SearchPlan(stages=[0.2], popsize=4, workers=1, sigma=0.001, stage_generations=1, speed_fraction=100.0,
+                      hours=0.002)
+    rc = search.run_search(load_preset("hop_fwd"), out, plan, work=tmp_path / "work", log=QUIET)
+    assert rc == 0
+    m = load_preset(out).meta["search"]
+    (kept,) = m["stages"]
+    assert kept["attempt"] >= 1, "the 7 s budget should fit more than one 1-generation attempt"
+    assert [(r["stage"], r["attempt"], r["generations"]) for r in m["abandoned"]] == [
+        (0, j, 1) for j in range(kept["attempt"])]
+    assert m["generations_with_abandoned"] == kept["generations"] + kept["attempt"]
+    assert m["wall_s_with_abandoned"] == pytest.approx(m["wall_s"] + sum(r["wall_s"] for r in m["abandoned"]), abs=0.1)
+
+
+def test_keep_at_limit_ends_a_stage_at_its_generation_limit_instead_of_restarting(tmp_path):
+    """--keep-at-limit: a stage whose criterion is out of reach ends after --stage-generations (no restarted
+    attempt, stop 'generations') and the search goes on to the final stage, which keeps the effort-free
+    best because it also misses the criterion; the written preset carries exactly those two stages."""
+    import json
+    out = tmp_path / "hop.toml"
+    plan = SearchPlan(stages=[0.2], popsize=4, workers=1, sigma=0.001, min_sigma=0.0001, stage_generations=2,
+                      speed_fraction=100.0, keep_at_limit=True, final_generations=1, hours=0.1)
+    rc = search.run_search(load_preset("hop_fwd"), out, plan, work=tmp_path / "work", log=QUIET)
+    assert rc == 0
+    lengthen, final = json.loads((tmp_path / "work" / "stages.json").read_text())
+    assert (lengthen["attempt"], lengthen["stop"], lengthen["generations"]) == (0, "generations", 2)
+    assert final["effort"] and final["generations"] == 1
+    m = load_preset(out).meta["search"]
+    assert m["abandoned"] == [] and m["generations"] == 3
+    assert np.allclose(load_preset(out).params, lengthen["params"])
