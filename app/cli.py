@@ -57,7 +57,23 @@ def add_simulate(sub) -> None:
     p.add_argument("--rrd", metavar="FILE", help="write a Rerun recording (.rrd)")
     p.add_argument("--timestep", type=_positive("--timestep", 0, 0.01), help="physics time step (s)")
     add_force(p)
+    add_physics_options(p, "default: the preset's")
     p.set_defaults(func=run_simulate)
+
+
+def add_physics_options(p, default_text: str) -> None:
+    """--contact, --activation, --start: the physics to run on (reflexcore.physics)."""
+    from reflexcore.physics import FIELDS
+    for name, choices in FIELDS.items():
+        p.add_argument(f"--{name}", choices=choices, default=None, help=f"{name} ({default_text})")
+
+
+def physics_of(args, base):
+    """The Physics `base` with the --contact/--activation/--start given on the command line."""
+    import dataclasses
+
+    from reflexcore.physics import FIELDS
+    return dataclasses.replace(base, **{k: getattr(args, k) for k in FIELDS if getattr(args, k, None) is not None})
 
 
 def run_simulate(args) -> int:
@@ -72,7 +88,8 @@ def run_simulate(args) -> int:
     if csv_path and rrd_path and csv_path.absolute() == rrd_path.absolute():
         raise CliError(f"--csv and --rrd name the same file {csv_path}")
     obj = objective_for(preset, args.duration)
-    r = simulate(preset.params, preset.qpos_si(), preset.qvel_si(), obj.t_max, timestep=args.timestep or DEFAULT_TIMESTEP)
+    r = simulate(preset.params, preset.qpos_si(), preset.qvel_si(), obj.t_max, timestep=args.timestep or DEFAULT_TIMESTEP,
+                 physics=physics_of(args, preset.physics))
     s = {"preset": preset.name, **summarize(r, obj)}
     if args.json:  # the summary first: a failed file write below does not lose it
         print(json.dumps(s), flush=True)
@@ -121,6 +138,8 @@ def add_bench(sub) -> None:
     p.add_argument("--steps", type=int, default=400, help="steps per timing window")
     p.add_argument("--repeats", type=int, default=5, help="timings per measurement (the fastest is kept)")
     p.add_argument("--no-generation", action="store_true", help="skip the CMA-ES generation timing")
+    p.add_argument("--contact", choices=("both", "mujoco", "hunt_crossley"), default="both",
+                   help="which contact to time (both: side by side in one run, with their ratios)")
     add_force(p)
     p.set_defaults(func=run_bench)
 
@@ -138,6 +157,7 @@ def run_bench(args) -> int:
         check_output("--json", args.json, force=args.force)
     res = bench(args.preset, timestep=args.timestep or DEFAULT_TIMESTEP, batch_size=args.batch_size,
                 threads=args.threads, steps=args.steps, repeats=args.repeats, generation=not args.no_generation,
+                contacts=("mujoco", "hunt_crossley") if args.contact == "both" else (args.contact,),
                 progress=lambda m: print(f"bench: {m} ...", file=sys.stderr))
     if args.json:
         text = json.dumps(res)
@@ -146,8 +166,12 @@ def run_bench(args) -> int:
         else:
             write_text("--json", args.json, text + "\n")
     if args.json != "-":
-        for k, v in res.items():
-            print(f"{k:30s} {v}")
+        print(f"{'preset':44s} {res['preset']}\n{'timestep':44s} {res['timestep']}")
+        for contact, block in res["contacts"].items():
+            for k, v in block.items():
+                print(f"{contact + '.' + k:44s} {v}")
+        for k, v in res.get("ratios", {}).items():
+            print(f"{k:44s} {v}")
     return 0
 
 

@@ -100,7 +100,7 @@ def run(args) -> int:
     rows = []
     for p in presets:
         obj = objective_for(p, args.duration)
-        r = simulate(p.params, p.qpos_si(), p.qvel_si(), obj.t_max)
+        r = simulate(p.params, p.qpos_si(), p.qvel_si(), obj.t_max, physics=p.physics)
         s = summarize(r, obj)
         s["figure"] = str(figure(p.name, r, s, out))
         rows.append((p.name, s))

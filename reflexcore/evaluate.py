@@ -12,10 +12,11 @@ import numpy as np
 from . import kernel
 from .names import COORDS
 from .objective import cost_terms, effort_window
+from .physics import LEGACY, Physics
 from .preset import Preset, objective_for
 from .simulator import DEFAULT_TIMESTEP, BatchResult, BatchSimulator, default_threads
 
-# Idle simulators by (n, timestep): a simulator is checked out by one thread at a time, so two
+# Idle simulators by (n, timestep, physics): a simulator is checked out by one thread at a time, so two
 # evaluate_batch calls running at once in one process (two chunks on a Dask worker) never share one.
 _SIMS: dict[tuple, list[BatchSimulator]] = {}
 _SIMS_LOCK = threading.Lock()
@@ -44,15 +45,15 @@ class Evaluation:
 
 
 @contextlib.contextmanager
-def simulator(n: int, timestep: float) -> Iterator[BatchSimulator]:
-    """A single-threaded BatchSimulator of n simulations, this thread's alone until the block ends;
-    idle ones are kept for reuse (building one compiles a batch)."""
-    key = (n, float(timestep))
+def simulator(n: int, timestep: float, physics: Physics = LEGACY) -> Iterator[BatchSimulator]:
+    """A single-threaded BatchSimulator of n simulations on `physics`, this thread's alone until the
+    block ends; idle ones are kept for reuse (building one compiles a batch)."""
+    key = (n, float(timestep), physics)
     with _SIMS_LOCK:
         idle = _SIMS.setdefault(key, [])
         sim = idle.pop() if idle else None
     if sim is None:
-        sim = BatchSimulator(n, timestep=timestep, nthread=1)
+        sim = BatchSimulator(n, timestep=timestep, nthread=1, physics=physics)
     try:
         yield sim
     finally:
@@ -80,7 +81,7 @@ def shards(n: int, k: int) -> list[slice]:
 
 
 def run_population(P, coords, velocities, *, t_end: float, effort_window, timestep: float, nthread: int,
-                   late_from: float | None = None):
+                   late_from: float | None = None, physics: Physics = LEGACY):
     """Simulate every row of P to the end, one shard per thread (MuJoCo and our kernel release the GIL).
 
     Shards step independently, so no thread waits for another at every step; each simulation is
@@ -94,7 +95,7 @@ def run_population(P, coords, velocities, *, t_end: float, effort_window, timest
     V = np.broadcast_to(np.asarray(velocities, float), (P.shape[0], len(COORDS)))
 
     def one(sl):
-        with simulator(sl.stop - sl.start, timestep) as sim:
+        with simulator(sl.stop - sl.start, timestep, physics) as sim:
             sim.reset(P[sl], C[sl], V[sl], t_end=t_end, effort_window=effort_window, record_dt=None)
             if late_from is None:
                 return sim.run(), None
@@ -129,7 +130,7 @@ def evaluate_batch(params, preset: Preset, *, duration: float | None = None, tim
     res, late = run_population(P, preset.qpos_si() if coords is None else coords,
                                preset.qvel_si() if velocities is None else velocities, t_end=obj.t_max,
                                effort_window=effort_window(obj.t_max), timestep=timestep,
-                               nthread=nthread or default_threads(), late_from=late_from)
+                               nthread=nthread or default_threads(), late_from=late_from, physics=preset.physics)
     j, jv, ja = cost_terms(res.distance, res.t_sim, res.effort, obj)
     return Evaluation(np.atleast_1d(j), np.atleast_1d(jv), np.atleast_1d(ja), res.distance, res.t_sim, res.effort,
                       res.status, late)

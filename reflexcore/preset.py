@@ -31,6 +31,7 @@ import tomli_w
 from . import pathway
 from .names import COORDS, TRANSLATIONAL
 from .pathway import PARAM_NAMES, fmt_number, short_repr, suggest
+from .physics import LEGACY, Physics, PhysicsError, physics_from_table
 from .atomic import atomic_write
 from .paths import presets_dir
 
@@ -59,7 +60,7 @@ LINEAR_VELOCITY_MAX = 10.0  # m/s
 V_TGT_MAX = 10.0  # m/s
 T_MAX_MAX = 600.0  # s
 
-TOP_FIELDS = ("name", "description", "objective", "init", "params", "meta")
+TOP_FIELDS = ("name", "description", "objective", "init", "params", "physics", "meta")
 INIT_FIELDS = ("positions", "velocities")
 OBJECTIVE_FIELDS = ("w_vel", "v_tgt", "sv", "w_act", "t_max")
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_\-]*$")
@@ -233,6 +234,7 @@ class Preset:
     init_velocities: dict[str, float]
     objective: Objective
     meta: dict = field(default_factory=dict)
+    physics: Physics = LEGACY  # what the preset was found on; a file without [physics] means LEGACY
 
     def __post_init__(self) -> None:
         _check_name(self.name)
@@ -247,6 +249,8 @@ class Preset:
         self.params = _params_vector("params", self.params)
         _check_depth("meta", _table("meta", self.meta))
         self.meta = dict(self.meta)
+        if not isinstance(self.physics, Physics):
+            raise PresetError("physics must be a reflexcore.physics.Physics")
 
     def qpos_si(self) -> np.ndarray:
         """(9,) initial coordinates in COORDS order: rad, and m for pelvis_tx/ty."""
@@ -265,7 +269,7 @@ class Preset:
         return (self.name == other.name and self.description == other.description
                 and np.array_equal(self.params, other.params)
                 and self.init_positions == other.init_positions and self.init_velocities == other.init_velocities
-                and self.objective == other.objective and self.meta == other.meta)
+                and self.objective == other.objective and self.meta == other.meta and self.physics == other.physics)
 
 
 def objective_for(preset: "Preset", t_max: float | None) -> Objective:
@@ -300,9 +304,13 @@ def preset_from_data(data: Mapping) -> Preset:
     for k in INIT_FIELDS:
         if k not in init:
             raise PresetError(f"missing field init.{k}")
+    try:
+        physics = physics_from_table(data["physics"]) if "physics" in data else LEGACY
+    except PhysicsError as e:  # its message may quote a key or value from the file: kept to one line
+        raise PresetError("".join(c if c.isprintable() else repr(c)[1:-1] for c in str(e))[:300]) from None
     return Preset(name=name, description=description, params=data["params"],
                   init_positions=init["positions"], init_velocities=init["velocities"],
-                  objective=objective, meta=data.get("meta", {}))
+                  objective=objective, meta=data.get("meta", {}), physics=physics)
 
 
 def loads_preset(text: str, source: str = "<string>") -> Preset:
@@ -356,6 +364,8 @@ def dumps_preset(preset: Preset) -> str:
     ]
     for k, v in preset.objective.to_dict().items():
         lines.append(f"{k} = {v}" if k == "sv" else f"{k} = {_f(v)}")
+    lines += ["", "[physics]  # contact, activation dynamics and muscle start it was found on (reflexcore.physics)"]
+    lines += [f'{k} = "{v}"' for k, v in preset.physics.to_dict().items()]
     for table, values in (("positions", preset.init_positions), ("velocities", preset.init_velocities)):
         lines += ["", f"[init.{table}]"] + [f"{c} = {_f(values[c])}" for c in COORDS]
     lines += ["", "[params]"]

@@ -31,4 +31,4 @@ def test_concurrent_calls_do_not_share_a_simulator():
     # the batches differ, so equal results are not a coincidence of identical inputs
     assert len({float(ev.cost[0]) for ev in alone}) == len(batches)
     # each simulator is back in the pool, one per call that ran at once
-    assert len(evaluate._SIMS[(3, 0.001)]) >= 2
+    assert len(evaluate._SIMS[(3, 0.001, walk.physics)]) >= 2

@@ -125,7 +125,8 @@ FIELDS = [("name",), ("description",), ("params",), ("objective",), ("init",), (
           ("objective", "sv"), ("objective", "v_tgt"), ("objective", "t_max"), ("objective", "w_act"),
           ("init", "positions"), ("init", "velocities"), ("init", "positions", "pelvis_ty"),
           ("init", "velocities", "knee_angle_l"), ("params", "c.GLU"), ("params", "kL.RF.HAM"),
-          ("params", "kF.SOL.SOL"), ("params", "nope")]
+          ("params", "kF.SOL.SOL"), ("params", "nope"), ("physics",), ("physics", "contact"),
+          ("physics", "activation"), ("physics", "start"), ("physics", "other")]
 
 
 def _edit(doc: dict, path: tuple, value, delete: bool) -> dict:

@@ -37,6 +37,7 @@ def fingerprint(preset: Preset, settings: OptimizeSettings) -> dict:
         "duration": None if settings.duration is None else float(settings.duration),
         "timestep": float(settings.timestep),
         "objective": {k: float(v) for k, v in obj.to_dict().items()},
+        "physics": preset.physics.to_dict(),
         # only when set, so checkpoints written before the field existed still match
         **({} if settings.late_from is None else {"late_from": float(settings.late_from)}),
     }
@@ -44,7 +45,8 @@ def fingerprint(preset: Preset, settings: OptimizeSettings) -> dict:
 
 _FP_WORDS = {"preset": "preset name", "params": "preset parameters (starting mean)",
              "init": "preset initial state", "objective": "objective", "timestep": "timestep (s)",
-             "duration": "duration (s)", "late_from": "late_from (s)"}
+             "duration": "duration (s)", "late_from": "late_from (s)",
+             "physics": "physics (contact, activation, start)"}
 
 
 def _cma_identity(settings: OptimizeSettings) -> dict:
