@@ -121,5 +121,5 @@ def cost_terms(d, t_sim, effort, obj: Objective):
 
 
 def cost(d, t_sim, effort, obj: Objective):
-    """J = w_vel J_vel + w_act J_act (PAPER.md section 4, see module notes); float or array."""
+    """J = w_vel J_vel + w_act J_act (Bunz et al. 2025, section 4; see module notes); float or array."""
     return cost_terms(d, t_sim, effort, obj)[0]

@@ -38,7 +38,7 @@ KEY_OF_BASE: dict[str, str] = {v: k for k, v in MUSCLE_KEYS.items()}
 # Per-leg muscle index (into names.MUSCLE_BASES) of each paper key.
 MUSCLE_INDEX: dict[str, int] = {k: MUSCLE_BASES.index(b) for k, b in MUSCLE_KEYS.items()}
 
-# PAPER.md section 3 table: target -> sources, homonymous first.
+# The paper's section 3 table: target -> sources, homonymous first.
 SOURCES: dict[str, tuple[str, ...]] = {
     "GLU": ("GLU", "ILI", "RF"),
     "ILI": ("ILI", "GLU", "HAM"),

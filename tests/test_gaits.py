@@ -1,5 +1,5 @@
-"""The five gait presets: defined as issue 5 and the paper's Table 3 say (objectives, initial
-states), and each simulated for its full 30 s against its row of issue 5's table (no fall, velocity,
+"""The five gait presets: defined as the paper's Table 3 says (objectives, initial states), and
+each simulated for its full 30 s against its target row (docs/results.md: no fall, velocity,
 gait class).
 
 A row that no preset reaches yet is marked xfail(strict=True) in REACHED: the test still runs and
@@ -64,7 +64,7 @@ def test_run_starts_fast_with_legs_apart():
     assert abs(p.init_positions["knee_angle_r"] - p.init_positions["knee_angle_l"]) > 45
 
 
-# issue 5's table: preset -> (velocity check, gait class)
+# the target rows (docs/results.md): preset -> (velocity check, gait class)
 ROWS = {
     "walk_fwd": (lambda v: abs(v - 1.20) <= 0.05, "walk"),
     "walk_bkw": (lambda v: abs(v + 1.20) <= 0.05, "walk"),
@@ -87,7 +87,7 @@ def thirty_seconds():
 
 
 @pytest.mark.parametrize("name", [n if n in REACHED else pytest.param(
-    n, marks=pytest.mark.xfail(strict=True, reason="no preset meets this row yet (issue 5)")) for n in ROWS])
+    n, marks=pytest.mark.xfail(strict=True, reason="no preset meets this row yet")) for n in ROWS])
 def test_preset_meets_its_row(name, thirty_seconds):
     s = thirty_seconds[name]
     speed_ok, klass = ROWS[name]

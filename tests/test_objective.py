@@ -1,4 +1,4 @@
-"""J of PAPER.md section 4 against hand-computed values, the effort window and the distance rule."""
+"""J of Bunz et al. (2025), section 4, against hand-computed values, the effort window and the distance rule."""
 import math
 
 import numpy as np

@@ -25,9 +25,9 @@ from reflexcore.preset import load_preset, preset_path, save_preset
 
 def hop(direction: int) -> tuple[dict, dict]:
     """Both legs together at the apex of a flight phase: legs nearly straight, feet plantarflexed
-    for a forefoot landing, pelvis 0.98 m, moving +-1.2 m/s. Of 60 random draws (sigma 0.2) around
-    the initial mean, the best survived 1.44 s from this start and 0.62 s from a crouch on the
-    ground (knees 40 deg), which last session's hop search never got past."""
+    for a forefoot landing, pelvis 0.98 m, moving +-1.2 m/s: random parameter sets around the
+    initial mean survive about twice as long from here as from a crouch on the ground
+    (docs/search-log.md)."""
     lean = -5.0 if direction > 0 else 0.0
     leg = {"hip_flexion": 15.0, "knee_angle": -10.0, "ankle_angle": -10.0}
     pos = {"pelvis_tilt": lean, "pelvis_tx": 0.0, "pelvis_ty": 0.98}
