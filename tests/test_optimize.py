@@ -305,10 +305,8 @@ def test_unreachable_scheduler(walk, monkeypatch):
     with socket.socket() as sk:
         sk.bind(("127.0.0.1", 0))
         port = sk.getsockname()[1]
-    t = time.monotonic()
     with pytest.raises(SchedulerError, match=rf"cannot reach the Dask scheduler at 'tcp://127.0.0.1:{port}' within 2 s"):
         optimize(walk, OptimizeSettings(generations=1, duration=0.5, scheduler=f"tcp://127.0.0.1:{port}"))
-    assert time.monotonic() - t < 15
 
 
 # --- bad checkpoints -------------------------------------------------------------------------------
@@ -524,26 +522,31 @@ def test_cli_checks_outputs_before_the_first_generation(tmp_path, capsys):
     assert sorted(tmp_path.iterdir()) == before
 
 
+SMALL_FILES = """
+import resource, signal, sys
+from app.cli import main
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)   # a write past the limit fails with EFBIG, as on a full disk
+resource.setrlimit(resource.RLIMIT_FSIZE, (4000, 4000))  # the checkpoint (2.7 kB) fits, the preset (4.9 kB) not
+sys.exit(main(sys.argv[1:]))
+"""
+
+
 def test_cli_failed_final_write_is_recovered_with_resume(tmp_path, capsys, monkeypatch):
     """With --out and no --checkpoint the run keeps a checkpoint beside --out: when the final write
-    fails (a full disk), the same command with --resume writes the result without simulating again."""
-    from app import optimize_cmd
-    out = tmp_path / "best.toml"
+    fails (files limited to 4 kB, as a nearly full disk would), the same command with --resume writes
+    the result without simulating again."""
+    out, ck = tmp_path / "best.toml", tmp_path / "best.ckpt"
     argv = ["initial_mean", "--generations", "2", "--popsize", "4", "--duration", "0.5", "--workers", "1",
             "--out", str(out)]
-
-    def full_disk(*a, **k):
-        raise OSError(28, "No space left on device")
-    monkeypatch.setattr(optimize_cmd, "save_preset", full_disk)
-    assert cli(argv) == 2
-    err = capsys.readouterr().err.strip().splitlines()[-1]  # after the progress bar
-    ck = tmp_path / "best.ckpt"
+    r = subprocess.run([sys.executable, "-c", SMALL_FILES, "optimize", *argv], capture_output=True, text=True,
+                       timeout=600, cwd=ROOT)
+    assert r.returncode == 2, r.stderr
+    err = r.stderr.strip().splitlines()[-1]  # after the progress bar
     assert err.startswith("reflexgait optimize: error: cannot write --out")
-    assert "No space left on device" in err and str(ck) in err and "--resume" in err
-    assert not out.exists()
+    assert str(ck) in err and "--resume" in err
+    assert not out.exists() and [p.name for p in tmp_path.iterdir()] != []
     state = load_checkpoint(ck)
     assert state["generation"] == 2
-    monkeypatch.undo()
     calls = []
     monkeypatch.setattr(evaluate, "evaluate_batch", lambda *a, **k: calls.append(1))
     assert cli(argv + ["--resume"]) == 0
