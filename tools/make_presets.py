@@ -17,22 +17,17 @@ from __future__ import annotations
 import dataclasses
 import sys
 
-from reflexcore.preset import Objective, load_preset, preset_path, save_preset
+from reflexcore.objective import TABLE3
+from reflexcore.preset import load_preset, preset_path, save_preset
 
-TABLE3 = {  # PAPER.md section 4, Table 3
-    "walk_fwd": Objective(w_vel=100, v_tgt=1.2, sv=0, w_act=1000, t_max=30),
-    "walk_bkw": Objective(w_vel=100, v_tgt=-1.2, sv=0, w_act=1000, t_max=30),
-    "hop_fwd": Objective(w_vel=100, v_tgt=None, sv=1, w_act=0, t_max=30),
-    "hop_bkw": Objective(w_vel=100, v_tgt=None, sv=-1, w_act=0, t_max=30),
-    "run": Objective(w_vel=100, v_tgt=None, sv=1, w_act=0, t_max=30),
-}
+
 
 
 def hop(direction: int) -> tuple[dict, dict]:
     """Both legs together at the apex of a flight phase: legs nearly straight, feet plantarflexed
-    for a forefoot landing, pelvis 0.98 m, moving +-1.2 m/s. Of 60 random draws (sigma 0.2) around
-    the initial mean, the best survived 1.44 s from this start and 0.62 s from a crouch on the
-    ground (knees 40 deg), which last session's hop search never got past."""
+    for a forefoot landing, pelvis 0.98 m, moving +-1.2 m/s: random parameter sets around the
+    initial mean survive about twice as long from here as from a crouch on the ground
+    (docs/search-log.md)."""
     lean = -5.0 if direction > 0 else 0.0
     leg = {"hip_flexion": 15.0, "knee_angle": -10.0, "ankle_angle": -10.0}
     pos = {"pelvis_tilt": lean, "pelvis_tx": 0.0, "pelvis_ty": 0.98}
