@@ -10,6 +10,7 @@ from reflexcore.pathway import ParameterError
 from reflexcore.preset import T_MAX_MAX, PresetError, objective_for
 
 from .outputs import OutputError, atomic_output, check_output, write_text
+from .physics_args import add_physics_options, physics_of
 
 EXIT_USAGE = 2
 
@@ -59,21 +60,6 @@ def add_simulate(sub) -> None:
     add_force(p)
     add_physics_options(p, "default: the preset's")
     p.set_defaults(func=run_simulate)
-
-
-def add_physics_options(p, default_text: str) -> None:
-    """--contact, --activation, --start: the physics to run on (reflexcore.physics)."""
-    from reflexcore.physics import FIELDS
-    for name, choices in FIELDS.items():
-        p.add_argument(f"--{name}", choices=choices, default=None, help=f"{name} ({default_text})")
-
-
-def physics_of(args, base):
-    """The Physics `base` with the --contact/--activation/--start given on the command line."""
-    import dataclasses
-
-    from reflexcore.physics import FIELDS
-    return dataclasses.replace(base, **{k: getattr(args, k) for k in FIELDS if getattr(args, k, None) is not None})
 
 
 def run_simulate(args) -> int:

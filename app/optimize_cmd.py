@@ -3,6 +3,7 @@ a Dask backend and several seeds (reflexcore.optimize does the work)."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import re
 import sys
@@ -10,7 +11,10 @@ from pathlib import Path
 
 from reflexcore.optimize import (OptimizeError, OptimizeSettings, best_of, check_checkpoint, load_checkpoint,
                                  optimize_seeds, seed_path)
+from reflexcore.physics import PAPER
 from reflexcore.preset import PresetError, load_preset, resolve_preset, save_preset
+
+from .physics_args import add_physics_options, physics_of
 from reflexcore.simulator import DEFAULT_TIMESTEP
 
 from .outputs import OutputError, check_output
@@ -65,6 +69,7 @@ def add_parser(subparsers) -> None:
                         f"is below R (default {d.min_progress:g}; 0 disables)")
     p.add_argument("--window", type=int, default=d.window, metavar="N",
                    help=f"window of the stop rule in generations (default {d.window})")
+    add_physics_options(p, "default: the paper's, hunt_crossley / hyfydy / controller, whatever the preset's")
     p.add_argument("--log", metavar="FILE",
                    help="CSV log, one row per generation (default: next to --checkpoint, else --out, as .csv)")
     p.set_defaults(func=run)
@@ -108,6 +113,7 @@ def run(args) -> int:
     """Run `reflexgait optimize`; 0 on success, 2 on bad input, 130 on Ctrl-C."""
     try:
         preset = load_preset(args.preset)
+        preset = dataclasses.replace(preset, physics=physics_of(args, PAPER))  # a new search: the paper's physics
         source_file = resolve_preset(args.preset)[0]
     except PresetError as e:
         return _err(e)
@@ -154,7 +160,7 @@ def run(args) -> int:
         return _err(e)
 
     command = command_line(args.preset, settings, seeds=seeds, out=args.out, checkpoint=args.checkpoint,
-                           log=args.log)
+                           log=args.log, physics=preset.physics)
     from tqdm import tqdm
     bar = None
     last = {"generation": 0, "seed": settings.seed}
@@ -189,7 +195,7 @@ def run(args) -> int:
             print(f"{PROG}: interrupted; checkpoint {ck} keeps the last finished generation "
                   f"({last['generation']}). Resume with:\n  "
                   + command_line(args.preset, settings, seeds=seeds, out=args.out, checkpoint=args.checkpoint,
-                                 log=args.log, resume=True), file=sys.stderr)
+                                 log=args.log, resume=True, physics=preset.physics), file=sys.stderr)
         else:
             print(f"{PROG}: interrupted; no --checkpoint was given, so there is nothing to resume", file=sys.stderr)
         return 130

@@ -14,7 +14,7 @@ from reflexcore.preset import Preset, objective_for
 
 
 def command_line(source: str, settings: OptimizeSettings, *, seeds: int = 1, out=None, checkpoint=None,
-                 log=None, resume: bool = False) -> str:
+                 log=None, resume: bool = False, physics=None) -> str:
     """The `reflexgait optimize` command that reproduces these settings (workers/scheduler omitted:
     they do not change the result)."""
     d = OptimizeSettings()
@@ -38,6 +38,11 @@ def command_line(source: str, settings: OptimizeSettings, *, seeds: int = 1, out
             a += [flag, str(v)]
     if resume:
         a.append("--resume")
+    if physics is not None:  # the command's default is the paper's physics; name what differs
+        from reflexcore.physics import PAPER
+        for k, v in physics.to_dict().items():
+            if v != getattr(PAPER, k):
+                a += [f"--{k}", v]
     return shlex.join(a)
 
 
@@ -66,7 +71,7 @@ def result_preset(preset: Preset, result: OptimizeResult | Sequence[OptimizeResu
         "popsize": settings.resolved_popsize,
         "sigma": float(settings.sigma),
         "start": preset.name,
-        "command": command or command_line(source or preset.name, settings, seeds=len(runs)),
+        "command": command or command_line(source or preset.name, settings, seeds=len(runs), physics=preset.physics),
         "cma": cma.__version__,
         "mujoco": mujoco.__version__,
         "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -75,4 +80,4 @@ def result_preset(preset: Preset, result: OptimizeResult | Sequence[OptimizeResu
     meta["optimize"] = prov
     return Preset(name=preset.name, description=preset.description, params=np.array(best.best_params, dtype=float),
                   init_positions=dict(preset.init_positions), init_velocities=dict(preset.init_velocities),
-                  objective=preset.objective, meta=meta)
+                  objective=preset.objective, meta=meta, physics=preset.physics)

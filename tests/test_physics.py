@@ -63,3 +63,20 @@ def test_simulate_reports_and_overrides_the_physics():
                                   capture_output=True, text=True, check=True).stdout)
     assert a["physics"] == LEGACY.to_dict() and b["physics"] == PAPER.to_dict()
     assert a["distance"] != b["distance"]
+
+
+def test_a_new_search_runs_on_the_papers_physics_unless_told(tmp_path):
+    """optimize from a legacy preset writes a preset found on the paper's physics; --contact etc. override."""
+    base = [sys.executable, "-m", "app", "optimize", "walk_fwd", "--generations", "1", "--popsize", "4",
+            "--duration", "0.3", "--workers", "1"]
+    subprocess.run(base + ["--out", str(tmp_path / "a.toml")], capture_output=True, text=True, check=True)
+    a = load_preset(tmp_path / "a.toml")
+    assert a.physics == PAPER
+    subprocess.run(base + ["--out", str(tmp_path / "b.toml"), "--contact", "mujoco", "--activation", "opensim",
+                           "--start", "relaxed"], capture_output=True, text=True, check=True)
+    b = load_preset(tmp_path / "b.toml")
+    assert b.physics == LEGACY
+    cmd = b.meta["optimize"]["command"]
+    assert "--contact mujoco" in cmd and "--activation opensim" in cmd and "--start relaxed" in cmd
+    assert "--contact" not in a.meta["optimize"]["command"]
+    assert not (a.params == b.params).all()      # the two physics scored the candidates differently
