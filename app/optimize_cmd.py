@@ -13,11 +13,10 @@ from reflexcore.optimize import (OptimizeError, OptimizeSettings, best_of, check
                                  optimize_seeds, seed_path)
 from reflexcore.physics import PAPER
 from reflexcore.preset import PresetError, load_preset, resolve_preset, save_preset
-
-from .physics_args import add_physics_options, physics_of
 from reflexcore.simulator import DEFAULT_TIMESTEP
 
 from .outputs import OutputError, check_output
+from .physics_args import add_physics_options, physics_of
 from .provenance import command_line, result_preset
 
 PROG = "reflexgait optimize"

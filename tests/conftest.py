@@ -1,4 +1,4 @@
-"""Shared fixtures. Browser fixtures: a real headless Chromium (Debian's /usr/bin/chromium) driven by
+"""Shared fixtures and the test tiers. Browser fixtures: a real headless Chromium (Debian's /usr/bin/chromium) driven by
 Playwright. A missing browser FAILS the browser tests with a clear message (CI installs it);
 `playwright install` is never run."""
 from __future__ import annotations
@@ -8,6 +8,18 @@ import shutil
 from pathlib import Path
 
 import pytest
+
+TESTS = Path(__file__).resolve().parent
+TIERS = ("unit", "integration", "results")  # tests/<tier>/: a marker of that name on every test in it
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark each test with its folder's tier, so `-m unit` (the fast part) or `-m "not results"` selects."""
+    for item in items:
+        rel = Path(item.path).resolve().relative_to(TESTS).parts
+        if rel and rel[0] in TIERS:
+            item.add_marker(getattr(pytest.mark, rel[0]))
+
 
 CHROMIUM = os.environ.get("REFLEXGAIT_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking"]

@@ -18,7 +18,7 @@ from reflexcore.preset import load_preset, objective_for
 from reflexcore.search import SearchPlan
 from reflexcore.simulator import BatchSimulator
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 QUIET = lambda message: None  # noqa: E731 - the search's progress lines are not under test
 
 

@@ -25,7 +25,7 @@ from reflexcore.optimize import backends, checkpoint as ckpt_mod
 from reflexcore.pathway import LOWER, UPPER
 from reflexcore.preset import load_preset, save_preset
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 # Kill/stop/resume reference: popsize 8, 0.5 s simulations, one thread (one batch of 8 per generation).
 REF = dict(popsize=8, duration=0.5, seed=3, workers=1)
 N_REF = 6

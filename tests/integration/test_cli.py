@@ -5,6 +5,7 @@ import csv
 import json
 import subprocess
 import sys
+import tomllib
 
 import numpy as np
 import pytest
@@ -180,3 +181,18 @@ def test_report_writes_figures_and_refuses_to_replace_them(tmp_path):
     assert r.returncode == 2 and len(err) == 1 and "exists; add --force" in err[0], err
     cli("report", "initial_mean", "--duration", "1", "--out", str(out), "--force")
     assert sorted(p.name for p in out.iterdir()) == ["initial_mean_cycle.png", "report.json"]
+
+
+def test_cli_refuses_bad_presets_in_one_line_with_exit_2(tmp_path):
+    """A preset whose params is a string, and a folder given as a preset: one line, exit 2, no output."""
+    import tomli_w
+    from reflexcore.preset import dumps_preset, load_preset
+    f = tmp_path / "all.toml"
+    doc = tomllib.loads(dumps_preset(load_preset("initial_mean")))
+    f.write_text(tomli_w.dumps({**doc, "params": "all"}))
+    (tmp_path / "dir.toml").mkdir()
+    for arg in (f, tmp_path / "dir.toml"):
+        r = subprocess.run([sys.executable, "-m", "app", "simulate", str(arg)], capture_output=True, text=True,
+                           timeout=120)
+        assert r.returncode == 2 and r.stdout == ""
+        assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("reflexgait simulate: error: ")

@@ -26,7 +26,7 @@ def test_the_engine_is_the_build_the_presets_were_tuned_on():
     from pathlib import Path
 
     import mujoco
-    pin = re.search(r'"mujoco==([0-9.]+)"', (Path(__file__).parents[1] / "pyproject.toml").read_text())
+    pin = re.search(r'"mujoco==([0-9.]+)"', (Path(__file__).parents[2] / "pyproject.toml").read_text())
     assert pin, "pyproject.toml must pin mujoco to the build the presets were tuned on"
     assert mujoco.__version__ == pin.group(1), (
         f"mujoco {mujoco.__version__} is installed; the presets were tuned on {pin.group(1)}: "

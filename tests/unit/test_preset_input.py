@@ -3,8 +3,6 @@ and a hypothesis fuzz of the parser (10,000 cases) finds no other exception."""
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 import tomllib
 
 import pytest
@@ -100,17 +98,6 @@ def test_keys_and_values_in_messages_stay_on_one_line(text):
     assert "unknown field 'a\\nb'" in refusal(loads_preset, '"a\\nb" = 1\n' + text)
     msg = refusal(loads_preset, text.replace('name = "initial_mean"', 'name = "' + "x\\n" * 1000 + '"'))
     assert msg.startswith("<string>: name = 'x\\nx\\n")
-
-
-def test_cli_refuses_each_in_one_line_with_exit_2(tmp_path, doc):
-    f = tmp_path / "all.toml"
-    f.write_text(with_params(doc, "all"))
-    (tmp_path / "dir.toml").mkdir()
-    for arg in (f, tmp_path / "dir.toml"):
-        r = subprocess.run([sys.executable, "-m", "app", "simulate", str(arg)], capture_output=True, text=True,
-                           timeout=120)
-        assert r.returncode == 2 and r.stdout == ""
-        assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("reflexgait simulate: error: ")
 
 
 # --- fuzz ------------------------------------------------------------------------------------------
