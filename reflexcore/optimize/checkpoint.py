@@ -70,7 +70,7 @@ def check_checkpoint(state: dict, preset: Preset, settings: OptimizeSettings, pa
     for k in [*fp, *(k for k in state["fingerprint"] if k not in fp)]:
         if state["fingerprint"].get(k) != fp.get(k):
             raise CheckpointError(f"{path}: checkpoint does not match this run: {_FP_WORDS.get(k, _short(k))} "
-                                  f"differs (checkpoint {state['fingerprint'].get(k)!r:.60}, this run {fp.get(k)!r})")
+                                  f"differs (checkpoint {_short(state['fingerprint'].get(k), 90)}, this run {_short(fp.get(k), 90)})")
     built = state["versions"].get("mujoco")
     if built != mujoco.__version__:
         raise CheckpointError(f"{path}: checkpoint was written under MuJoCo {_short(built)}, this is MuJoCo "

@@ -107,8 +107,8 @@ def test_bench_json(tmp_path):
                     "batch_us_per_sim_step", "realtime_factor_per_core"):
             assert key in b and b[key] > 0
         assert b["batch_size"] == 4
-        assert b["realtime_factor_per_core"] == pytest.approx(
-            res["timestep"] / (b["batch_us_per_sim_step"] * b["batch_threads"] * 1e-6), rel=0.02)
+        assert b["realtime_factor_per_core"] == pytest.approx(  # bench rounds it to 2 decimals
+            res["timestep"] / (b["batch_us_per_sim_step"] * b["batch_threads"] * 1e-6), rel=0.02, abs=0.005)
     r = res["ratios"]
     assert r["bare_step_hunt_crossley_to_mujoco"] == pytest.approx(
         res["contacts"]["hunt_crossley"]["bare_us_per_step"] / res["contacts"]["mujoco"]["bare_us_per_step"], rel=0.01)

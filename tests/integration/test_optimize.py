@@ -575,10 +575,17 @@ def test_cli_bad_checkpoints_and_scheduler(tmp_path, capsys, monkeypatch):
     assert cli(["initial_mean", "--checkpoint", str(bad), "--resume"]) == 2
     assert "corrupt or not a reflexgait checkpoint" in capsys.readouterr().err
     ck = tmp_path / "m.ckpt"
-    optimize(load_preset("initial_mean"), OptimizeSettings(generations=1, popsize=4, duration=0.5, seed=1), checkpoint=ck)
+    assert cli(["initial_mean", "--checkpoint", str(ck), "--generations", "1", "--popsize", "4", "--duration", "0.5",
+                "--seed", "1", "--workers", "1"]) == 0
+    capsys.readouterr()
     assert cli(["initial_mean", "--checkpoint", str(ck), "--resume", "--popsize", "4", "--duration", "0.5",
                 "--seed", "2"]) == 2
     assert "made with seed 1, this run has seed 2" in capsys.readouterr().err
+    # the same run on other physics (the preset's own, not the paper's) is another search
+    assert cli(["initial_mean", "--checkpoint", str(ck), "--resume", "--popsize", "4", "--duration", "0.5",
+                "--seed", "1", "--contact", "mujoco"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "physics (contact, activation, start) differs" in err[0], err
     monkeypatch.setattr(backends, "SCHEDULER_TIMEOUT", 1.0)
     with socket.socket() as sk:
         sk.bind(("127.0.0.1", 0))
