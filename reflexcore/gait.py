@@ -228,7 +228,7 @@ def cycle_curves(time, coords, grf_y_right, heel_strikes_right, n: int = 51, *,
     """Mean right-leg gait-cycle curves, 0..100% of the cycle in n points (51: 2% steps).
 
     Cycles run between consecutive `heel_strikes_right` (s; pass GaitSummary.analysed_strikes_r).
-    Signs as shared/reference/gait/README.md: hip_deg flexion +, knee_deg flexion + (OpenSim
+    Signs as in the bundled reference curves (reflexcore/data/gait/): hip_deg flexion +, knee_deg flexion + (OpenSim
     knee_angle negated), ankle_deg dorsiflexion +, grf_y_bw = right vertical GRF / body weight
     (grf_y_right is taken as already in body weights when body_weight is None). Returns
     {'cycle_pct', 'hip_deg', 'knee_deg', 'ankle_deg', 'grf_y_bw': (n,), 'n_cycles': int};

@@ -1,5 +1,4 @@
 """Gait analysis on constructed trajectories with known contact patterns, curves and correlations."""
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -148,10 +147,6 @@ def test_reference_files():
             assert r[k][0] == pytest.approx(r[k][-1], abs=0.5)  # periodic (run: 5-cycle mean)
     w = gait.load_reference("walk")
     assert w["knee_deg"].max() > 50 and w["grf_y_bw"].max() > 1.0  # knee flexion +, GRF in BW
-    shared = Path("/work/shared/reference/gait")
-    if shared.is_dir():
-        for f in gait.REFERENCE_FILES.values():
-            assert (gait.REFERENCE_DIR / f).read_bytes() == (shared / f).read_bytes()
     with pytest.raises(ValueError, match="available: walk, run"):
         gait.load_reference("hop")
 
