@@ -50,6 +50,9 @@ def tuner(presets_dir, tmp_path_factory):
     app = TunerApp(server, preset="walk_fwd", presets_dir=presets_dir,
                    workdir=tmp_path_factory.mktemp("work"))
     app.notes = []
+    app.refusals = []
+    inner = app.guard.on_refuse
+    app.guard.on_refuse = lambda cid, text: (app.refusals.append((cid, text)), inner(cid, text))
     orig = app.notify
 
     def spy(client, title, body, color="red"):
@@ -454,3 +457,10 @@ def test_rerun_download_and_web_viewer(page, tuner, fresh, tmp_path):
     assert not _group_alive(proc)
     assert not up()
     open_tab(page, "Tune")
+
+
+def test_the_page_sends_nothing_the_guard_refuses(page, tuner):
+    """Everything the real page sent during these tests passed the websocket whitelist."""
+    server, app = tuner
+    page_id = min(server.get_clients())
+    assert not [t for c, t in app.refusals if c == page_id]

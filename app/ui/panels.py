@@ -12,7 +12,9 @@ import viser.uplot as up
 from reflexcore.names import COORDS
 from reflexcore.pathway import DELAY, MUSCLE_KEYS, PARAMS, SOURCES, TARGETS
 
-from .state import OBJECTIVE_CHOICES, SPEED_RANGE, InputError, param_label, position_range, velocity_range
+from .state import OBJECTIVE_CHOICES, OptimizeForm, param_label
+from .validation import (SPEED_RANGE, InputError, check_choice, check_param, check_position, check_speed, check_velocity,
+                         position_range, velocity_range)
 
 if TYPE_CHECKING:
     from .server import TunerApp
@@ -57,8 +59,9 @@ class Panels:
         with gui.add_folder("Metrics", expand_by_default=True):
             self.metrics_md = gui.add_markdown("")
 
-        self._guard(self.speed, app.set_speed, lambda: app.playback.speed)
+        self._guard(self.speed, app.set_speed, lambda: app.playback.speed, check_speed)
         self.transport.on_click(self._on_transport)
+        app.guard.allow(self.transport)
         self._guard(self.follow, app.set_follow, lambda: app.scene.follow)
         self._guard(self.show_muscles, lambda v: app.set_overlay("muscles", v), lambda: app.scene.show_muscles)
         self._guard(self.show_grf, lambda v: app.set_overlay("grf", v), lambda: app.scene.show_grf)
@@ -80,15 +83,25 @@ class Panels:
             self._build_rerun()
 
     # -- plumbing --
-    def _guard(self, handle, apply: Callable[[Any], Any], current: Callable[[], Any]) -> None:
-        """Route a widget's user edits to apply(value); on InputError restore current() and notify."""
+    def _guard(self, handle, apply: Callable[[Any], Any], current: Callable[[], Any],
+               check: Callable[[Any], Any] | None = None) -> None:
+        """Route a widget's user edits to apply(value); on InputError restore current() and notify.
+        The message guard lets a browser set this widget's value only if `check` (and the widget's
+        own limits) accept it."""
         self._guarded.append((handle, current))
+        self.app.guard.allow(handle, check)
 
         @handle.on_update
         def _(event: viser.GuiEvent) -> None:
             if event.client is None:  # our own programmatic update (sync), not a browser edit
                 return
             self.app.handle_input(event.client, handle, apply, current)
+
+    def _button(self, handle, action: Callable[[Any], Any], locked: bool = True) -> None:
+        """A button whose clicks (from a browser) run action(client) through the app's input handling."""
+        self.app.guard.allow(handle)
+        handle.on_click(lambda e: e.client is not None and self.app.handle_input(
+            e.client, handle, lambda _v: action(e.client), None, locked=locked))
 
     def _on_transport(self, event: viser.GuiEvent) -> None:
         if event.client is None:
@@ -108,11 +121,12 @@ class Panels:
             self.export_btn = gui.add_button("Export preset (.toml)", icon=viser.Icon.DOWNLOAD)
             self.import_btn = gui.add_upload_button("Import preset (.toml)", icon=viser.Icon.UPLOAD,
                                                     mime_type=".toml,text/plain,application/toml")
-        self._guard(self.preset_dd, app.load_preset_name, lambda: app.preset_key)
-        self.reset_all_btn.on_click(lambda e: e.client is not None and app.handle_input(
-            e.client, self.reset_all_btn, lambda _v: app.reset_all(), None))
-        self.export_btn.on_click(lambda e: e.client is not None and app.handle_input(
-            e.client, self.export_btn, lambda _v: app.export_preset(e.client, self.export_name.value), None))
+        self._guard(self.preset_dd, app.load_preset_name, lambda: app.preset_key,
+                    lambda v: check_choice(v, app.preset_names(), "preset"))
+        self._button(self.reset_all_btn, lambda c: app.reset_all())
+        self._button(self.export_btn, lambda c: app.export_preset(c, self.export_name.value))
+        app.guard.allow(self.export_name)
+        app.guard.allow_upload(self.import_btn)
 
         @self.import_btn.on_upload
         def _(event: viser.GuiEvent) -> None:
@@ -128,12 +142,13 @@ class Panels:
         self.vel: dict[str, viser.GuiInputHandle] = {}
         with gui.add_folder("Initial state", expand_by_default=False):
             self._init_inputs("Positions", True, position_range, "initial {c}", lambda: app.state.positions,
-                              app.set_position, self.pos)
+                              app.set_position, self.pos, check_position)
             self._init_inputs("Velocities", False, velocity_range, "initial velocity of {c}",
-                              lambda: app.state.velocities, app.set_velocity, self.vel)
+                              lambda: app.state.velocities, app.set_velocity, self.vel, check_velocity)
 
-    def _init_inputs(self, title, expand, value_range, hint, current, setter, handles) -> None:
-        """One validated number input per coordinate, in a folder; edits go through `setter`.
+    def _init_inputs(self, title, expand, value_range, hint, current, setter, handles, check) -> None:
+        """One validated number input per coordinate, in a folder; edits go through `setter`
+        (check(coord, value) validates what a browser sends).
 
         current() returns the state's dict of values at call time (loading a preset replaces it)."""
         gui = self.server.gui
@@ -143,7 +158,8 @@ class Panels:
                 h = gui.add_number(f"{c} [{unit}]", float(current()[c]), min=lo, max=hi,
                                    step=1e-5, hint=f"{hint.format(c=c)}, {lo:g} to {hi:g} {unit}")
                 handles[c] = h
-                self._guard(h, (lambda v, c=c: setter(c, v)), (lambda c=c: current()[c]))
+                self._guard(h, (lambda v, c=c: setter(c, v)), (lambda c=c: current()[c]),
+                            (lambda v, c=c: check(c, v)))
 
     # -- reflex parameters --
     def _build_params(self) -> None:
@@ -152,8 +168,7 @@ class Panels:
         self.reset_btns: dict[str, viser.GuiButtonHandle] = {}
         with gui.add_folder("Reflex parameters", expand_by_default=True):
             self.reset_params_btn = gui.add_button("Reset all reflexes to preset", icon=viser.Icon.RESTORE)
-            self.reset_params_btn.on_click(lambda e: e.client is not None and app.handle_input(
-                e.client, self.reset_params_btn, lambda _v: app.reset_params(), None))
+            self._button(self.reset_params_btn, lambda c: app.reset_params())
             for t in TARGETS:
                 with gui.add_folder(f"{t} · {MUSCLE_TITLES[t]} ← {', '.join(SOURCES[t])}", expand_by_default=False):
                     for p in (p for p in PARAMS if p.target == t):
@@ -161,10 +176,9 @@ class Panels:
                                            initial_value=float(app.state.value(p.name)), hint=_hint(p))
                         self.sliders[p.name] = h
                         self._guard(h, (lambda v, n=p.name: app.set_param(n, v)),
-                                    (lambda n=p.name: app.state.value(n)))
+                                    (lambda n=p.name: app.state.value(n)), (lambda v, n=p.name: check_param(n, v)))
                     b = gui.add_button(f"Reset {t}", icon=viser.Icon.RESTORE)
-                    b.on_click(lambda e, t=t, b=b: e.client is not None and app.handle_input(
-                        e.client, b, lambda _v: app.reset_target(t), None))
+                    self._button(b, lambda c, t=t: app.reset_target(t))
                     self.reset_btns[t] = b
 
     # -- optimise --
@@ -173,7 +187,7 @@ class Panels:
         f = app.opt_form
         self.opt = {
             "objective": gui.add_dropdown("Objective", OBJECTIVE_CHOICES, initial_value=f.objective,
-                                          hint="PAPER.md Table 3 row, or the loaded preset's own objective"),
+                                          hint="a row of the paper's Table 3 (Bunz et al. 2025), or the loaded preset's own objective"),
             "generations": gui.add_number("Generations", int(f.generations), min=1, max=100_000, step=1),
             "popsize": gui.add_number("Population", int(f.popsize), min=2, max=512, step=1),
             "sigma": gui.add_number("Sigma", float(f.sigma), min=0.001, max=2.0, step=0.001),
@@ -182,7 +196,8 @@ class Panels:
                                        hint="simulated seconds per candidate (t_max of the objective)"),
         }
         for k, h in self.opt.items():
-            self._guard(h, (lambda v, k=k: app.set_opt_field(k, v)), (lambda k=k: getattr(app.opt_form, k)))
+            self._guard(h, (lambda v, k=k: app.set_opt_field(k, v)), (lambda k=k: getattr(app.opt_form, k)),
+                        (lambda v, k=k: OptimizeForm.check(k, v)))
         self.opt_start = gui.add_button(
             "Start / resume", icon=viser.Icon.PLAYER_PLAY, color="green",
             hint="continues the last run if its settings are unchanged (loading its best counts as unchanged); "
@@ -196,12 +211,9 @@ class Panels:
             up.Series(label="median J", stroke="#7f7f7f", width=1)),
             title="J per generation", scales={"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=True)},
             aspect=1.6)
-        self.opt_start.on_click(lambda e: e.client is not None and app.handle_input(
-            e.client, self.opt_start, lambda _v: app.opt_start(), None))
-        self.opt_stop.on_click(lambda e: e.client is not None and app.handle_input(
-            e.client, self.opt_stop, lambda _v: app.opt_stop(), None, locked=False))
-        self.opt_load.on_click(lambda e: e.client is not None and app.handle_input(
-            e.client, self.opt_load, lambda _v: app.opt_load_best(), None))
+        self._button(self.opt_start, lambda c: app.opt_start())
+        self._button(self.opt_stop, lambda c: app.opt_stop(), locked=False)
+        self._button(self.opt_load, lambda c: app.opt_load_best())
 
     # -- rerun --
     def _build_rerun(self) -> None:
@@ -210,10 +222,8 @@ class Panels:
         self.rrd_btn = gui.add_button("Record to .rrd (download)", icon=viser.Icon.DOWNLOAD)
         self.rerun_web_btn = gui.add_button("Open in Rerun web viewer", icon=viser.Icon.EXTERNAL_LINK)
         self.rerun_md = gui.add_markdown("")
-        self.rrd_btn.on_click(lambda e: e.client is not None and app.handle_input(
-            e.client, self.rrd_btn, lambda _v: app.download_rrd(e.client), None, locked=False))
-        self.rerun_web_btn.on_click(lambda e: e.client is not None and app.handle_input(
-            e.client, self.rerun_web_btn, lambda _v: app.start_rerun_web(), None, locked=False))
+        self._button(self.rrd_btn, lambda c: app.download_rrd(c), locked=False)
+        self._button(self.rerun_web_btn, lambda c: app.start_rerun_web(), locked=False)
 
     # -- state -> widgets --
     def sync(self) -> None:

@@ -26,21 +26,25 @@ import viser
 
 from reflexcore.preset import Preset, PresetError, load_preset
 
+from .guard import MessageGuard
 from .optimizer import OptimizerController
 from .sim import RECORD_DT, SimRunner, SimUpdate
+from .validation import short_repr
 from .state import (InputError, OptimizeForm, Playback, RunSummary, TunerState, check_choice, end_text,
                     sample_index)
 
 FPS = 40  # render loop rate (frames sent per second while playing)
+MAX_IMPORTED = 20  # imported presets kept in memory (the dropdown's session entries)
 
 
 class PresetLibrary:
     """The presets offered in the dropdown: a folder of .toml files (default: the shipped presets)
     plus those imported in this session (kept in memory)."""
 
-    def __init__(self, folder: Path | None = None):
+    def __init__(self, folder: Path | None = None, max_imported: int = MAX_IMPORTED):
         self.folder = Path(folder) if folder is not None else None
         self.imported: dict[str, Preset] = {}
+        self.max_imported = max_imported
 
     def _disk(self) -> list[str]:
         if self.folder is None:
@@ -52,11 +56,18 @@ class PresetLibrary:
         disk = self._disk()
         return disk + [n for n in self.imported if n not in disk]
 
-    def add(self, preset: Preset) -> str:
+    def add(self, preset: Preset, keep: str | None = None) -> str:
         """Offer an imported preset; returns its dropdown key (its name, or 'name (imported)' when a
-        shipped preset has that name, so that the shipped one stays reachable)."""
+        shipped preset has that name, so that the shipped one stays reachable). At most
+        max_imported are kept: the oldest other than `keep` (the loaded one) is dropped."""
         key = preset.name if preset.name not in self._disk() else f"{preset.name} (imported)"
+        self.imported.pop(key, None)
         self.imported[key] = preset
+        for old in list(self.imported):
+            if len(self.imported) <= self.max_imported:
+                break
+            if old not in (key, keep):
+                del self.imported[old]
         return key
 
     def load(self, name: str) -> Preset:
@@ -121,8 +132,10 @@ class TunerApp:
 
         from .scene import GaitScene
         self.scene = GaitScene(server)
+        self.guard = MessageGuard(server, on_refuse=self._on_refused)
         from .panels import Panels
         self.panels = Panels(server, self)
+        self.guard.install()
         self.panels.sync()
         server.on_client_connect(self._on_connect)
 
@@ -142,6 +155,12 @@ class TunerApp:
             except Exception:  # noqa: BLE001 - a closed tab must not break the others
                 pass
 
+    def _on_refused(self, client_id: int, text: str) -> None:
+        """A message the guard refused: tell the tab that sent it."""
+        client = self.server.get_clients().get(client_id)
+        if client is not None:
+            self.notify(client, "Value refused", text)
+
     def handle_input(self, client, handle, apply: Callable[[Any], Any], current: Callable[[], Any] | None,
                      locked: bool = True) -> bool:
         """Apply one browser edit (under the lock unless `locked` is False: slow actions that lock
@@ -158,8 +177,7 @@ class TunerApp:
                 self.notify(client, "Value refused", str(e))
                 return False
             except Exception as e:  # noqa: BLE001 - never let one bad event take the page down
-                import traceback
-                traceback.print_exc()
+                log_error("input handler", e)
                 if current is not None:
                     from .panels import restore
                     restore(handle, current())
@@ -227,10 +245,11 @@ class TunerApp:
 
     @_locked
     def import_preset(self, filename: str, content: bytes) -> Preset:
-        preset = self.state.parse_text(content, source=os.path.basename(filename or "upload"))
+        source = os.path.basename(filename) if isinstance(filename, str) and filename else "upload"
+        preset = self.state.parse_text(content, source=short_repr(source, 80).strip("'\""))
         # library, then state, then key: a thread that sees the new state or key (read without the
         # lock, as the browser tests do) also sees the dropdown entry
-        key = self.library.add(preset)
+        key = self.library.add(preset, keep=self.preset_key)
         self.state.load(preset)
         self.preset_key = key
         self.panels.sync()
@@ -240,7 +259,7 @@ class TunerApp:
     def export_text(self, name: Any = None) -> tuple[str, str]:
         """(filename, TOML text) of the current settings; InputError for a bad name."""
         if name is not None and not isinstance(name, str):
-            raise InputError(f"export name {name!r} is not text")
+            raise InputError(f"export name {short_repr(name)} is not text")
         text = self.state.export_text(name or None)
         fname = f"{(name or self.state.name)}.toml"
         return fname, text
@@ -279,13 +298,13 @@ class TunerApp:
 
     def set_follow(self, v: Any) -> None:
         if not isinstance(v, bool):
-            raise InputError(f"follow = {v!r} is not true/false")
+            raise InputError(f"follow = {short_repr(v)} is not true/false")
         self.scene.follow = v
         self._force = True
 
     def set_overlay(self, which: str, v: Any) -> None:
         if not isinstance(v, bool):
-            raise InputError(f"{which} = {v!r} is not true/false")
+            raise InputError(f"{which} = {short_repr(v)} is not true/false")
         setattr(self.scene, "show_muscles" if which == "muscles" else "show_grf", v)
         self._force = True
 
@@ -295,7 +314,7 @@ class TunerApp:
 
     def set_plot_muscle(self, key: str, v: Any) -> None:
         if not isinstance(v, bool):
-            raise InputError(f"{key} = {v!r} is not true/false")
+            raise InputError(f"{key} = {short_repr(v)} is not true/false")
         self.panels.plots.set_shown(key, v)
 
     # --- simulation results --------------------------------------------------------------------
@@ -422,9 +441,8 @@ class TunerApp:
                     self._opt_tick()
                     with self.lock:
                         self.panels.reconcile()
-            except Exception:  # noqa: BLE001 - the loop must survive anything
-                import traceback
-                traceback.print_exc()
+            except Exception as e:  # noqa: BLE001 - the loop must survive anything
+                log_error("render loop", e)
                 time.sleep(0.5)
             # absolute deadlines: a late wake-up (busy CPU) shortens the next sleep instead of adding up
             deadline += period
@@ -557,6 +575,17 @@ class TunerApp:
             shutil.rmtree(self.workdir, ignore_errors=True)
 
 
+def log_error(where: str, e: BaseException) -> None:
+    """One line on stderr for an unexpected error: what, and the innermost frame it came from."""
+    import sys
+    import traceback
+
+    tb = traceback.extract_tb(e.__traceback__)
+    at = f" at {Path(tb[-1].filename).name}:{tb[-1].lineno}" if tb else ""
+    msg = " ".join(str(e).split())[:300]
+    print(f"reflexgait: error in {where}{at}: {type(e).__name__}: {msg}", file=sys.stderr, flush=True)
+
+
 def _group_alive(p: subprocess.Popen) -> bool:
     """Whether a live (non-zombie) process of p's process group is left."""
     p.poll()  # reap the wrapper if it has exited
@@ -575,10 +604,14 @@ def _free_port() -> int:
 
 
 def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "walk_fwd", rerun_port: int | None = None,
-          **kw) -> tuple[viser.ViserServer, TunerApp]:
-    """Start a viser server with the tuner on it (returns immediately; threads keep it running)."""
+          token: str | None = None, **kw) -> tuple[viser.ViserServer, TunerApp]:
+    """Start a viser server with the tuner on it (returns immediately; threads keep it running).
+    With `token`, every HTTP request and websocket must carry it (see app.ui.access)."""
+    from . import access
+
     server = viser.ViserServer(host=host, port=port, label="reflexgait", verbose=False)
     try:
+        access.install(server, token)
         app = TunerApp(server, preset=preset, rerun_port=rerun_port, **kw)
     except BaseException:
         server.stop()

@@ -17,93 +17,13 @@ import numpy as np
 from reflexcore import pathway
 from reflexcore.names import COORDS, TRANSLATIONAL
 from reflexcore.pathway import PARAM_INDEX, PARAM_NAMES, PARAMS, TARGETS, fmt_number
-from reflexcore.preset import (ANGULAR_VELOCITY_MAX, LINEAR_VELOCITY_MAX, POSITION_RANGE, Objective, Preset,
-                               PresetError, dumps_preset, loads_preset)
+from reflexcore.preset import Objective, Preset, PresetError, dumps_preset, loads_preset
+
+from .validation import (MAX_PRESET_BYTES, SPEED_RANGE, InputError, check_choice, check_int,  # noqa: F401
+                         check_number, check_param, check_position, check_speed, check_velocity, position_range,
+                         short_repr, velocity_range)
 
 PREVIEW_HORIZON = 10.0   # s: simulated seconds summarised right after a change
-SPEED_RANGE = (0.1, 4.0)  # playback speed (x real time)
-MAX_PRESET_BYTES = 1_000_000  # an uploaded preset larger than this is refused unread
-
-
-class InputError(ValueError):
-    """A value from the browser was refused; str(e) says why (shown as a notification)."""
-
-
-# --- validation of single values ----------------------------------------------------------------
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
-
-
-def check_number(value: Any, lo: float, hi: float, what: str, unit: str = "", *,
-                 lo_open: bool = False) -> float:
-    """float(value) if it is a finite number in [lo, hi] ((lo, hi] with lo_open), else InputError."""
-    if not _is_number(value):
-        raise InputError(f"{what} = {value!r} is not a number")
-    v = float(value)
-    if not math.isfinite(v):
-        raise InputError(f"{what} = {v!r} is not finite")
-    u = f" {unit}" if unit else ""
-    if v > hi or v < lo or (lo_open and v == lo):
-        br = "(" if lo_open else "["
-        raise InputError(f"{what} = {fmt_number(v)} out of range {br}{fmt_number(lo)}, {fmt_number(hi)}]{u}")
-    return v
-
-
-def check_int(value: Any, lo: int, hi: int, what: str) -> int:
-    """int(value) if it is an integral number in [lo, hi] (2.0 is accepted, 2.5 is not), else InputError."""
-    v = check_number(value, lo, hi, what)
-    if not float(v).is_integer():
-        raise InputError(f"{what} = {fmt_number(v)} is not a whole number")
-    return int(v)
-
-
-def check_choice(value: Any, choices: Iterable[str], what: str) -> str:
-    """value if it is one of `choices` (strings), else InputError listing them."""
-    choices = list(choices)
-    if not isinstance(value, str) or value not in choices:
-        raise InputError(f"{what} = {value!r} is not one of: {', '.join(choices)}")
-    return value
-
-
-def check_param(name: Any, value: Any) -> float:
-    """A reflex parameter value within its bounds and sign (pathway.PARAMS), else InputError."""
-    if not isinstance(name, str) or name not in PARAM_INDEX:
-        raise InputError(f"unknown parameter {name!r}")
-    msg = pathway.range_message(name, value)
-    if msg:
-        raise InputError(msg)
-    return float(value)
-
-
-def position_range(coord: str) -> tuple[float, float, str]:
-    """(lower, upper, unit) of an initial position: deg, or m for pelvis_tx/ty (as preset files)."""
-    return POSITION_RANGE[coord]
-
-
-def velocity_range(coord: str) -> tuple[float, float, str]:
-    """(lower, upper, unit) of an initial velocity: deg/s, or m/s for pelvis_tx/ty (as preset files)."""
-    if coord in TRANSLATIONAL:
-        return -LINEAR_VELOCITY_MAX, LINEAR_VELOCITY_MAX, "m/s"
-    return -ANGULAR_VELOCITY_MAX, ANGULAR_VELOCITY_MAX, "deg/s"
-
-
-def check_position(coord: Any, value: Any) -> float:
-    if not isinstance(coord, str) or coord not in COORDS:
-        raise InputError(f"unknown coordinate {coord!r}")
-    lo, hi, unit = position_range(coord)
-    return check_number(value, lo, hi, f"initial {coord}", unit)
-
-
-def check_velocity(coord: Any, value: Any) -> float:
-    if not isinstance(coord, str) or coord not in COORDS:
-        raise InputError(f"unknown coordinate {coord!r}")
-    lo, hi, unit = velocity_range(coord)
-    return check_number(value, lo, hi, f"initial velocity {coord}", unit)
-
-
-def check_speed(value: Any) -> float:
-    return check_number(value, SPEED_RANGE[0], SPEED_RANGE[1], "playback speed", "x")
 
 
 # --- objectives of the paper's Table 3 ------------------------------------------------------------
@@ -142,18 +62,26 @@ class OptimizeForm:
 
     def set(self, field_name: str, value: Any) -> Any:
         """Validate and assign one field; InputError (nothing changes) if the value is refused."""
+        v = self.check(field_name, value)
+        setattr(self, field_name, v)
+        return v
+
+    @classmethod
+    def check(cls, field_name: Any, value: Any) -> Any:
+        """The accepted value of one field (InputError naming the field and range if refused)."""
+        if not isinstance(field_name, str):
+            raise InputError(f"unknown optimisation setting {short_repr(field_name)}")
         if field_name == "objective":
             v = check_choice(value, OBJECTIVE_CHOICES, "objective")
-        elif field_name in self.LIMITS:
-            lo, hi = self.LIMITS[field_name]
+        elif field_name in cls.LIMITS:
+            lo, hi = cls.LIMITS[field_name]
             v = check_int(value, lo, hi, field_name)
         elif field_name == "sigma":
             v = check_number(value, 0.0, 2.0, "sigma", lo_open=True)
         elif field_name == "duration":
             v = check_number(value, 0.0, 600.0, "duration", "s", lo_open=True)
         else:
-            raise InputError(f"unknown optimisation setting {field_name!r}")
-        setattr(self, field_name, v)
+            raise InputError(f"unknown optimisation setting {short_repr(field_name)}")
         return v
 
 
@@ -312,7 +240,9 @@ class TunerState:
         try:
             preset = loads_preset(text, source=source)
         except PresetError as e:
-            raise InputError(str(e)) from None
+            raise InputError(" ".join(str(e).split())) from None
+        except (RecursionError, ValueError, TypeError) as e:  # a parser gap: still a one-line refusal
+            raise InputError(f"{source}: not a valid preset ({type(e).__name__}: {short_repr(str(e), 200)})") from None
         return preset
 
     def current_preset(self, name: str | None = None, description: str | None = None) -> Preset:

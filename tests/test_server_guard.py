@@ -1,0 +1,183 @@
+"""The websocket whitelist (app.ui.guard) against crafted messages from a real websocket client on a
+real tuner server: viser-internal fields, unknown widgets, out-of-range values, oversized uploads.
+The server's state must not change and later edits must still work."""
+from __future__ import annotations
+
+import time
+
+import msgspec
+import numpy as np
+import pytest
+
+from reflexcore.preset import dumps_preset, load_preset
+from ui_client import RawClient, encode, raw_update, wait_for
+
+
+@pytest.fixture(scope="module")
+def tuner(tmp_path_factory):
+    from app.ui.server import serve
+
+    server, app = serve(host="127.0.0.1", port=0, preset="walk_fwd", workdir=tmp_path_factory.mktemp("work"))
+    app.refusals = []
+    inner = app.guard.on_refuse
+
+    def spy(client_id, text):
+        app.refusals.append((client_id, text))
+        inner(client_id, text)
+    app.guard.on_refuse = spy
+    yield server, app
+    app.close()
+    server.stop()
+
+
+@pytest.fixture()
+def client(tuner):
+    server, app = tuner
+    before = set(server.get_clients())
+    with RawClient(f"ws://127.0.0.1:{server.get_port()}") as c:
+        c.hello()
+        new = wait_for(lambda: set(server.get_clients()) - before, what="the client to register")
+        c.id = max(new)
+        yield c
+
+
+def refusals_of(app, client_id):
+    return [t for c, t in app.refusals if c == client_id]
+
+
+def test_internal_fields_and_bad_values_refused_then_edits_work(tuner, client):
+    server, app = tuner
+    name = "kL.GLU.GLU"  # [0, 2]
+    h = app.panels.sliders[name]
+    impl = h._impl
+    before = app.state.value(name)
+    params0, gen0 = app.state.params.copy(), app.state.generation
+    cbs, sync = list(impl.update_cb), impl.sync_cb
+    lo, hi = h.min, h.max
+    imp = app.panels.import_btn._impl
+    crafted = [
+        raw_update(impl.uuid, {"removed": True}),
+        raw_update(impl.uuid, {"update_cb": []}),
+        raw_update(impl.uuid, {"sync_cb": None}),
+        raw_update(impl.uuid, {"value": 1.0, "min": -100.0}),  # a value smuggled with a limit change
+        raw_update(impl.uuid, {"max": 100.0}),
+        raw_update(impl.uuid, {"value": 5.0}),
+        raw_update(impl.uuid, {"value": -0.5}),
+        raw_update(impl.uuid, {"value": "1.0"}),
+        raw_update(impl.uuid, {"value": float("nan")}),
+        raw_update(impl.uuid, []),
+        raw_update(imp.uuid, {"removed": True}),          # the import button (disabled imports for all)
+        raw_update(app.panels.speed._impl.uuid, {"value": 100.0}),
+        raw_update("no-such-widget", {"value": 1.0}),
+        raw_update(app.panels.metrics_md._impl.uuid, {"content": "pwned"}),
+    ]
+    for k, raw in enumerate(crafted, 1):
+        client.send(raw)
+        wait_for(lambda: len(refusals_of(app, client.id)) >= k, what=f"refusal {k}")
+    texts = refusals_of(app, client.id)
+    assert all("\n" not in t and t for t in texts)
+    assert any("only its value may be set, not removed" in t for t in texts)
+    assert any("kL.GLU.GLU = 5 out of range [0, 2]" in t for t in texts)
+    assert any("playback speed" in t or "Speed (x) = 100" in t for t in texts)
+    # nothing changed: viser's fields, our state, the other widgets
+    assert not impl.removed and impl.update_cb == cbs and impl.sync_cb is sync and (h.min, h.max) == (lo, hi)
+    assert not imp.removed and app.panels.metrics_md.content != "pwned"
+    assert app.state.value(name) == before and np.array_equal(app.state.params, params0)
+    assert app.state.generation == gen0 and app.playback.speed == 1.0 and h.value == before
+    # a valid edit from the same client still goes through viser and our callback
+    client.send(raw_update(impl.uuid, {"value": 1.25}))
+    wait_for(lambda: app.state.value(name) == 1.25, what="the valid edit to apply")
+    assert app.state.generation > gen0 and h.value == 1.25
+    client.send(raw_update(app.panels.speed._impl.uuid, {"value": 2.0}))
+    wait_for(lambda: app.playback.speed == 2.0, what="the speed edit")
+    app.reset_all()
+    app.set_speed(1.0)
+    app.panels.speed.value = 1.0
+
+
+def test_unregistered_client_changes_nothing(tuner):
+    """A connection that never sends its camera (viser would store its value without our callback)."""
+    server, app = tuner
+    name = "c.GLU"
+    h = app.panels.sliders[name]
+    before = h.value
+    with RawClient(f"ws://127.0.0.1:{server.get_port()}") as c:
+        c.send(raw_update(h._impl.uuid, {"value": 0.9}))
+        time.sleep(0.5)
+    assert h.value == before and app.state.value(name) == before
+
+
+def _start_upload(uuid, transfer, size, parts, name="big.toml"):
+    from viser import _messages
+    return encode(_messages.FileTransferStartUpload(uuid, transfer, name, "application/toml", parts, size))
+
+
+def _part(uuid, transfer, i, content):
+    from viser import _messages
+    return encode(_messages.FileTransferPart(uuid, transfer, i, content))
+
+
+def test_upload_over_limit_refused_before_buffering(tuner, client):
+    from app.ui.guard import MAX_UPLOAD_BYTES
+
+    server, app = tuner
+    uuid = app.panels.import_btn._impl.uuid
+    n0 = len(refusals_of(app, client.id))
+    client.send(_start_upload(uuid, "t-big", 60_000_000, 115))
+    wait_for(lambda: len(refusals_of(app, client.id)) > n0, what="the refusal")
+    assert f"big.toml: file too large (60000000 bytes > {MAX_UPLOAD_BYTES})" in refusals_of(app, client.id)[-1]
+    client.send(_part(uuid, "t-big", 0, b"x" * 500_000))
+    time.sleep(0.3)
+    assert "t-big" not in server.gui._current_file_upload_states and app.guard.transfers_in_flight() == 0
+    # a transfer that declares little and sends more is dropped at the part that overflows
+    client.send(_start_upload(uuid, "t-liar", 1000, 1, name="liar.toml"))
+    client.send(_part(uuid, "t-liar", 0, b"y" * 400_000))
+    wait_for(lambda: any("exceed the size it declared" in t for t in refusals_of(app, client.id)), what="refusal")
+    assert "t-liar" not in server.gui._current_file_upload_states and app.guard.transfers_in_flight() == 0
+    # a message larger than a browser ever sends closes that connection, the server stays up
+    with RawClient(f"ws://127.0.0.1:{server.get_port()}") as big:
+        big.hello()
+        big.send(_part(uuid, "t-x", 0, b"z" * 3_000_000))
+        wait_for(lambda: not big._thread.is_alive(), what="the oversized connection to close")
+    client.send(raw_update(app.panels.sliders["c.GLU"]._impl.uuid, {"value": 0.2}))
+    wait_for(lambda: app.state.value("c.GLU") == 0.2, what="an edit after the refusals")
+    app.reset_all()
+
+
+def test_upload_within_limit_imports(tuner, client):
+    server, app = tuner
+    uuid = app.panels.import_btn._impl.uuid
+    text = dumps_preset(load_preset("walk_fwd")).replace('name = "walk_fwd"', 'name = "wire_import"').encode()
+    client.send(_start_upload(uuid, "t-ok", len(text), 1, name="wire_import.toml"))
+    client.send(_part(uuid, "t-ok", 0, text))
+    wait_for(lambda: app.state.preset.name == "wire_import", what="the upload to import")
+    assert "wire_import" in app.library.names() and app.guard.transfers_in_flight() == 0
+    app.load_preset_name("walk_fwd")
+
+
+def test_imported_presets_are_bounded():
+    from app.ui.server import PresetLibrary
+
+    p = load_preset("walk_fwd")
+    lib = PresetLibrary(max_imported=5)
+    import dataclasses
+    keys = [lib.add(dataclasses.replace(p, name=f"imp{k}"), keep="imp0") for k in range(12)]
+    assert len(lib.imported) == 5
+    assert "imp0" in lib.imported and keys[-1] in lib.imported  # the loaded one and the newest stay
+    assert "imp1" not in lib.imported and lib.names()[-1] == "imp11"
+
+
+def test_malformed_frames_close_only_that_connection(tuner, client, caplog):
+    server, app = tuner
+    with RawClient(f"ws://127.0.0.1:{server.get_port()}") as bad:
+        bad.send(b"\xc1 not msgpack")
+        wait_for(lambda: not bad._thread.is_alive(), what="the malformed connection to close")
+    with RawClient(f"ws://127.0.0.1:{server.get_port()}") as bad:
+        bad.send(msgspec.msgpack.encode({"type": "NoSuchMessage"}))
+        wait_for(lambda: not bad._thread.is_alive(), what="the second malformed connection to close")
+    client.send(raw_update(app.panels.sliders["c.VAS"]._impl.uuid, {"value": 0.3}))
+    wait_for(lambda: app.state.value("c.VAS") == 0.3, what="an edit after malformed frames")
+    recs = [r for r in caplog.records if r.name == "websockets.server"]
+    assert any("closed a connection" in r.getMessage() and "DecodeError" in r.getMessage() for r in recs)
+    assert all(r.exc_info is None and "\n" not in r.getMessage() for r in recs)  # one line, no traceback
+    app.reset_all()
