@@ -41,14 +41,11 @@ def presets_dir(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def tuner(presets_dir, tmp_path_factory):
-    """The tuner on an in-process viser server at 127.0.0.1:<free port>."""
-    import viser
+    """The tuner on an in-process server at 127.0.0.1:<free port>, as `reflexgait serve` starts it."""
+    from app.ui.server import serve
 
-    from app.ui.server import TunerApp
-
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    app = TunerApp(server, preset="walk_fwd", presets_dir=presets_dir,
-                   workdir=tmp_path_factory.mktemp("work"))
+    server, app = serve(host="127.0.0.1", port=0, preset="walk_fwd", presets_dir=presets_dir,
+                        workdir=tmp_path_factory.mktemp("work"))
     app.notes = []
     app.refusals = []
     inner = app.guard.on_refuse
@@ -177,9 +174,20 @@ def test_slider_edit_changes_parameter_and_preview(page, tuner, fresh, screensho
 def test_switching_presets_resets(page, tuner, fresh, screenshots_dir):
     server, app = tuner
     open_tab(page, "Tune")
-    app.set_param("kF.VAS.VAS", 0.9)  # a modification that the switch must drop
+    app.set_param("kF.VAS.VAS", 0.9)  # a modification that the switch must drop, once confirmed
     page.get_by_label("Preset").first.click()
     page.get_by_role("option", name="walk_alt").click()
+    keep = page.get_by_role("button", name="Keep editing")
+    keep.wait_for(timeout=20000)  # asked first: nothing changed yet
+    assert app.state.preset.name == "walk_fwd" and app.state.value("kF.VAS.VAS") == 0.9
+    assert "would be lost by loading walk_alt" in page.locator("body").inner_text()
+    page.screenshot(path=str(screenshots_dir / "03a_unsaved_changes_asked.png"))
+    keep.click()
+    wait_for(lambda: keep.count() == 0 or not keep.is_visible(), what="the question to go")
+    assert app.state.preset.name == "walk_fwd" and app.state.value("kF.VAS.VAS") == 0.9
+    page.get_by_label("Preset").first.click()
+    page.get_by_role("option", name="walk_alt").click()
+    page.get_by_role("button", name="Discard changes and load walk_alt").click()
     wait_for(lambda: app.state.preset.name == "walk_alt", what="walk_alt loaded")
     alt = load_preset(presets_dir_of(app) / "walk_alt.toml")
     assert np.array_equal(app.state.params, alt.params) and not app.state.dirty
@@ -450,11 +458,11 @@ def test_rerun_download_and_web_viewer(page, tuner, fresh, tmp_path):
             return False
     wait_for(up, 30, "the Rerun web viewer to answer on 127.0.0.1")
     wait_for(lambda: page.get_by_text("Rerun web viewer:").count() > 0, what="the link on the page")
-    proc = app._rerun_proc
+    pgid = app.rerun.pgid
+    assert app.rerun.group_alive(pgid)
     app.stop_rerun_web()
     # the `rerun` entry point runs the viewer as a child: stopping must leave none of its group behind
-    from app.ui.server import _group_alive
-    assert not _group_alive(proc)
+    assert not app.rerun.group_alive(pgid)
     assert not up()
     open_tab(page, "Tune")
 

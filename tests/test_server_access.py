@@ -57,11 +57,11 @@ def test_websocket_needs_the_token(tuner):
         assert e.value.response.status_code == 403
     assert not server.get_clients()
     for url, kw in ((ws + f"/?token={TOKEN}", {}), (ws, {"additional_headers": {"Cookie": f"reflexgait_token={TOKEN}"}})):
-        n = len(server.get_clients())
+        before = set(server.get_clients())
         with RawClient(url, **kw) as c:
             c.hello()
-            wait_for(lambda: len(server.get_clients()) > n, what="the client with the token to register")
-            wait_for(lambda: c.received > 0, what="the server's state to arrive")
+            wait_for(lambda: set(server.get_clients()) - before, 60, "the client with the token to register")
+            wait_for(lambda: c.received > 0, 60, "the server state to arrive")
 
 
 @pytest.mark.browser
@@ -73,10 +73,10 @@ def test_browser_with_token_url_connects(browser, tuner):
         pg = ctx.new_page()
         resp = pg.goto(f"http://127.0.0.1:{server.get_port()}/")
         assert resp.status == 403 and "access token" in pg.content()
-        n = len(server.get_clients())
+        before = set(server.get_clients())
         pg.goto(f"http://127.0.0.1:{server.get_port()}/?token={TOKEN}")
         pg.wait_for_selector('[role="slider"]', timeout=60000)
-        wait_for(lambda: len(server.get_clients()) > n, what="the page to connect")
+        wait_for(lambda: set(server.get_clients()) - before, what="the page to connect")
     finally:
         ctx.close()
 

@@ -132,7 +132,7 @@ def test_fuzz_app_handlers(tuner, capfd):
         "set_speed": lambda a, b: app.set_speed(b), "load_preset_name": lambda a, b: app.load_preset_name(a),
         "set_opt_field": lambda a, b: app.set_opt_field(a, b), "export_text": lambda a, b: app.export_text(a),
         "set_follow": lambda a, b: app.set_follow(b), "set_overlay": lambda a, b: app.set_overlay("grf", b),
-        "set_plot_leg": lambda a, b: app.set_plot_leg(a), "set_plot_muscle": lambda a, b: app.set_plot_muscle("GLU", b),
+        "plot_leg": lambda a, b: app.panels.plots.set_leg(a), "plot_muscle": lambda a, b: app.panels.plots.set_shown("GLU", b),
         "reset_target": lambda a, b: app.reset_target(a), "import": lambda a, b: app.import_preset("x.toml", b),
     }
     names = st.sampled_from(list(pathway.PARAM_NAMES[:5]) + ["knee_angle_r", "Play", "Step", "walk_fwd", "popsize",

@@ -8,8 +8,13 @@ import threading
 import numpy as np
 import pytest
 
-from app.ui import state as S
-from app.ui.state import InputError, Playback, TunerState
+from app.ui import playback as PB
+from app.ui import run_summary as RS
+from app.ui import tuner_state as TS
+from app.ui import validation as V
+from app.ui.playback import Playback
+from app.ui.tuner_state import TunerState
+from app.ui.validation import InputError
 from reflexcore import pathway
 from reflexcore.names import COORDS
 from reflexcore.preset import dumps_preset, load_preset, loads_preset
@@ -30,67 +35,67 @@ def st(preset):
 @pytest.mark.parametrize("bad", [True, "0.5", None, [0.5], float("nan"), float("inf"), -float("inf")])
 def test_check_number_refuses_non_numbers_and_non_finite(bad):
     with pytest.raises(InputError):
-        S.check_number(bad, -1, 1, "x")
+        V.check_number(bad, -1, 1, "x")
 
 
 def test_check_number_range_and_open_bound():
-    assert S.check_number(1, -1, 1, "x") == 1.0
-    assert S.check_number(np.float32(0.5), -1, 1, "x") == 0.5
+    assert V.check_number(1, -1, 1, "x") == 1.0
+    assert V.check_number(np.float32(0.5), -1, 1, "x") == 0.5
     with pytest.raises(InputError, match=r"out of range \[-1, 1\] deg"):
-        S.check_number(1.5, -1, 1, "x", "deg")
+        V.check_number(1.5, -1, 1, "x", "deg")
     with pytest.raises(InputError, match=r"out of range \(0, 2\]"):
-        S.check_number(0.0, 0, 2, "sigma", lo_open=True)
+        V.check_number(0.0, 0, 2, "sigma", lo_open=True)
 
 
 def test_check_int_and_choice():
-    assert S.check_int(3.0, 1, 5, "n") == 3
+    assert V.check_int(3.0, 1, 5, "n") == 3
     with pytest.raises(InputError, match="whole number"):
-        S.check_int(2.5, 1, 5, "n")
+        V.check_int(2.5, 1, 5, "n")
     with pytest.raises(InputError):
-        S.check_int(0, 1, 5, "n")
-    assert S.check_choice("a", ("a", "b"), "c") == "a"
+        V.check_int(0, 1, 5, "n")
+    assert V.check_choice("a", ("a", "b"), "c") == "a"
     for bad in ("z", 1, None):
         with pytest.raises(InputError, match="not one of"):
-            S.check_choice(bad, ("a", "b"), "c")
+            V.check_choice(bad, ("a", "b"), "c")
 
 
 def test_check_param_every_kind_bounds_and_signs():
     for p in pathway.PARAMS:
-        assert S.check_param(p.name, p.lower) == p.lower
-        assert S.check_param(p.name, p.upper) == p.upper
+        assert V.check_param(p.name, p.lower) == p.lower
+        assert V.check_param(p.name, p.upper) == p.upper
         with pytest.raises(InputError, match="out of range"):
-            S.check_param(p.name, p.upper + 0.01)
+            V.check_param(p.name, p.upper + 0.01)
         with pytest.raises(InputError, match="out of range"):
-            S.check_param(p.name, p.lower - 0.01)
+            V.check_param(p.name, p.lower - 0.01)
         with pytest.raises(InputError):
-            S.check_param(p.name, float("nan"))
+            V.check_param(p.name, float("nan"))
     with pytest.raises(InputError, match="homonymous length gains must be >= 0"):
-        S.check_param("kL.GLU.GLU", -0.1)
+        V.check_param("kL.GLU.GLU", -0.1)
     with pytest.raises(InputError, match="antagonistic length gains must be <= 0"):
-        S.check_param("kL.GLU.ILI", 0.1)
+        V.check_param("kL.GLU.ILI", 0.1)
     with pytest.raises(InputError, match="unknown parameter"):
-        S.check_param("kL.GLU.XYZ", 0.0)
+        V.check_param("kL.GLU.XYZ", 0.0)
     with pytest.raises(InputError, match="not a number"):
-        S.check_param("c.GLU", "0.1")
+        V.check_param("c.GLU", "0.1")
 
 
 def test_position_velocity_speed_ranges():
-    assert S.check_position("knee_angle_r", -20) == -20.0
+    assert V.check_position("knee_angle_r", -20) == -20.0
     with pytest.raises(InputError, match=r"initial knee_angle_r = 30 out of range \[-120, 10\] deg"):
-        S.check_position("knee_angle_r", 30)
+        V.check_position("knee_angle_r", 30)
     with pytest.raises(InputError, match="m"):
-        S.check_position("pelvis_ty", 0.1)
-    assert S.check_velocity("pelvis_tx", 9.9) == 9.9
+        V.check_position("pelvis_ty", 0.1)
+    assert V.check_velocity("pelvis_tx", 9.9) == 9.9
     with pytest.raises(InputError, match="m/s"):
-        S.check_velocity("pelvis_tx", 11)
+        V.check_velocity("pelvis_tx", 11)
     with pytest.raises(InputError, match="deg/s"):
-        S.check_velocity("hip_flexion_r", 1001)
+        V.check_velocity("hip_flexion_r", 1001)
     with pytest.raises(InputError, match="unknown coordinate"):
-        S.check_velocity("elbow", 0)
-    assert S.check_speed(0.1) == 0.1 and S.check_speed(4) == 4.0
+        V.check_velocity("elbow", 0)
+    assert V.check_speed(0.1) == 0.1 and V.check_speed(4) == 4.0
     for bad in (0.05, 4.5, 0, float("nan"), "2"):
         with pytest.raises(InputError):
-            S.check_speed(bad)
+            V.check_speed(bad)
 
 
 # --- state vs preset ------------------------------------------------------------------------------
@@ -163,7 +168,7 @@ def test_import_bad_preset_text_refused(st, preset):
         good.replace('name = "walk_fwd"', 'name = "bad name!"'),
         good.replace("[params]", "[params]\n\"kL.XX.YY\" = 0.0"),
         b"\xff\xfe\x00binary",
-        b"x" * (S.MAX_PRESET_BYTES + 1),
+        b"x" * (V.MAX_PRESET_BYTES + 1),
         12345,
     ]
     for text in bad_texts:
@@ -208,14 +213,14 @@ def test_set_params_vector_validated(st):
 # --- summary text -------------------------------------------------------------------------------------
 
 def test_describe_texts():
-    assert S.describe("fell", 3.2, None, 150.0) == "falls at t = 3.20 s · J = 150"
-    assert S.describe("diverged", 1.0, None).startswith("simulation diverged at t = 1.00 s")
-    s = S.describe("done", 10.0, {"gait_class": "walk", "mean_velocity": 1.1834}, 12.34)
+    assert RS.describe("fell", 3.2, None, 150.0) == "falls at t = 3.20 s · J = 150"
+    assert RS.describe("diverged", 1.0, None).startswith("simulation diverged at t = 1.00 s")
+    s = RS.describe("done", 10.0, {"gait": "walk", "velocity": 1.1834}, 12.34)
     assert s == "walks at 1.18 m/s · walk · J = 12.34"
-    assert S.describe("done", 10, {"gait_class": "run", "mean_velocity": 3.4}).startswith("runs at 3.40 m/s")
-    assert S.describe("done", 10, {"gait_class": "hop", "mean_velocity": -1.39}).startswith("hops at -1.39 m/s")
-    assert S.describe("done", 10, {"gait_class": "stand", "mean_velocity": 0.01}).startswith("stands (0.01 m/s)")
-    assert "irregular" in S.describe("done", 10, {"gait_class": "irregular", "mean_velocity": None})
+    assert RS.describe("done", 10, {"gait": "run", "velocity": 3.4}).startswith("runs at 3.40 m/s")
+    assert RS.describe("done", 10, {"gait": "hop", "velocity": -1.39}).startswith("hops at -1.39 m/s")
+    assert RS.describe("done", 10, {"gait": "stand", "velocity": 0.01}).startswith("stands (0.01 m/s)")
+    assert "irregular" in RS.describe("done", 10, {"gait": "irregular", "velocity": None})
 
 
 def test_summarise_real_rollout(preset):
@@ -223,29 +228,31 @@ def test_summarise_real_rollout(preset):
     from reflexcore.simulator import simulate
 
     r = simulate(preset.params, preset.qpos_si(), preset.qvel_si(), 2.0)
-    obj = S.objective_for_choice(S.OWN_OBJECTIVE, preset.objective, 2.0)
-    s = S.summarise(r, obj, 2.0)
+    obj = TS.objective_for_choice(TS.OWN_OBJECTIVE, preset.objective, 2.0)
+    s = RS.summarise(r, obj, 2.0)
     assert s.J == pytest.approx(cost(r.distance, r.t_sim, r.effort, obj))
     if r.status == "fell":
         assert s.text.startswith(f"falls at t = {r.t_sim:.2f} s") and s.gait_class == "fall"
     else:
-        assert s.gait is not None and s.gait_class in ("walk", "run", "hop", "stand", "irregular")
+        assert s.gait_class in ("walk", "run", "hop", "stand", "irregular")
+    from reflexcore.summary import summarize
+    assert dict(s.data) == summarize(r, obj)  # the same numbers as `reflexgait simulate`
 
 
 def test_objective_choices(preset):
     own = preset.objective
-    assert S.objective_for_choice(S.OWN_OBJECTIVE, own) == own
-    o = S.objective_for_choice("Walk Bkw", own, 5.0)
+    assert TS.objective_for_choice(TS.OWN_OBJECTIVE, own) == own
+    o = TS.objective_for_choice("Walk Bkw", own, 5.0)
     assert (o.w_vel, o.v_tgt, o.sv, o.w_act, o.t_max) == (100.0, -1.2, 0, 1000.0, 5.0)
-    assert S.objective_for_choice("Hop Bkw", own).sv == -1
-    r, h = S.objective_for_choice("Run", own), S.objective_for_choice("Hop Fwd", own)
+    assert TS.objective_for_choice("Hop Bkw", own).sv == -1
+    r, h = TS.objective_for_choice("Run", own), TS.objective_for_choice("Hop Fwd", own)
     assert r == h  # the paper: same objective, different initial state
     with pytest.raises(InputError):
-        S.objective_for_choice("Swim", own)
+        TS.objective_for_choice("Swim", own)
 
 
 def test_optimize_form_validation():
-    f = S.OptimizeForm()
+    f = TS.OptimizeForm()
     assert f.set("generations", 2.0) == 2 and f.generations == 2
     assert f.set("objective", "Run") == "Run"
     assert f.set("sigma", 0.5) == 0.5
@@ -269,7 +276,7 @@ def test_playback_clock():
     assert pb.t == pytest.approx(1.0)
     pb.advance(10.0, 3.0, False)  # record still growing: wait at its end
     assert pb.t == 3.0 and pb.playing and pb.waiting
-    assert pb.advance(1.0, 3.0, True, S.end_text("fell", 3.0))  # the run fell: stop with a message
+    assert pb.advance(1.0, 3.0, True, PB.end_text("fell", 3.0))  # the run fell: stop with a message
     assert not pb.playing and "Fell at t = 3.00 s" in pb.message
     pb.step(3.0)
     assert pb.t == 3.0  # never past the record
@@ -289,9 +296,9 @@ def test_playback_clock():
 
 def test_sample_index():
     t = np.arange(5) * 0.01
-    assert S.sample_index(t, -1) == (0, 0, 0.0)
-    assert S.sample_index(t, 1.0) == (4, 4, 0.0)
-    i, j, w = S.sample_index(t, 0.025)
+    assert PB.sample_index(t, -1) == (0, 0, 0.0)
+    assert PB.sample_index(t, 1.0) == (4, 4, 0.0)
+    i, j, w = PB.sample_index(t, 0.025)
     assert (i, j) == (2, 3) and w == pytest.approx(0.5)
 
 
@@ -309,7 +316,7 @@ def test_runner_preview_then_final_and_supersede(st):
 
     r = SimRunner(on_update, preview_horizon=1.0)
     try:
-        st.objective = S.objective_for_choice(S.OWN_OBJECTIVE, st.objective, 2.0)
+        st.objective = TS.objective_for_choice(TS.OWN_OBJECTIVE, st.objective, 2.0)
         r.request(st.snapshot())
         st.set_param("c.GLU", 0.1)
         r.request(st.snapshot())  # supersedes the first before it is simulated (debounce)
@@ -374,7 +381,7 @@ def test_optimizer_controller(monkeypatch, tmp_path, st):
     fake = types.SimpleNamespace(OptimizeSettings=_FakeSettings, OptimizationJob=_FakeJob)
     monkeypatch.setattr(O, "_optimize_module", lambda: fake)
     c = O.OptimizerController(tmp_path)
-    form = S.OptimizeForm(objective="Run", generations=3, popsize=4, duration=1.0)
+    form = TS.OptimizeForm(objective="Run", generations=3, popsize=4, duration=1.0)
     ck = c.start(st.current_preset(), form)
     job = _FakeJob.instances[-1]
     assert job.preset.objective.sv == 1 and job.preset.objective.t_max == 1.0
@@ -423,7 +430,7 @@ def test_optimizer_missing_module_is_an_input_error(monkeypatch, tmp_path, st):
         raise InputError("optimisation is not available: no module")
     monkeypatch.setattr(O, "_optimize_module", missing)
     with pytest.raises(InputError, match="not available"):
-        O.OptimizerController(tmp_path).start(st.current_preset(), S.OptimizeForm())
+        O.OptimizerController(tmp_path).start(st.current_preset(), TS.OptimizeForm())
 
 
 # --- the serve subcommand ------------------------------------------------------------------------------

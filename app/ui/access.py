@@ -1,5 +1,6 @@
 """Who may connect to the tuner's port: an access token checked on every HTTP request and websocket
-handshake, a per-message size limit, and one-line logs for connections that misbehave.
+handshake, a per-message size limit, and one-line logs for connections that misbehave; the page
+served is app.ui.page's.
 
 The token travels in the URL printed at start (`?token=...`); the page answer sets it as a cookie
 (HttpOnly, SameSite=Strict), which the page's websocket and later requests carry. The check runs
@@ -84,7 +85,7 @@ def install(viser_server, token: str | None, max_message_bytes: int = MAX_MESSAG
                 return Response(http.HTTPStatus.FORBIDDEN.value, "Forbidden",
                                 Headers({"Content-Type": "text/plain; charset=utf-8",
                                          "Content-Length": str(len(body))}), body)
-        response = inner(connection, request) if inner is not None else None
+        response = _page(request) or (inner(connection, request) if inner is not None else None)
         if token is not None and response is not None and "token=" in request.path:
             response.headers["Set-Cookie"] = f"{COOKIE}={token}; HttpOnly; SameSite=Strict; Path=/"
         return response
@@ -93,6 +94,23 @@ def install(viser_server, token: str | None, max_message_bytes: int = MAX_MESSAG
     _quiet_connection_errors()
     if token is not None:  # a connection made before the check was in place must come back with the token
         viser_server._websock_server.disconnect_all_clients()
+
+
+def _page(request):
+    """Our page (viser's client plus app.ui.page's script) for the two paths that load it."""
+    from websockets.datastructures import Headers
+    from websockets.http11 import Response
+
+    from .page import page_html, page_html_gzip
+
+    path = urllib.parse.urlsplit(request.path).path
+    if path not in ("/", "/index.html") or request.headers.get("Upgrade", "").lower() == "websocket":
+        return None
+    gz = "gzip" in request.headers.get("Accept-Encoding", "")
+    body = page_html_gzip() if gz else page_html()
+    return Response(http.HTTPStatus.OK.value, "OK", Headers({
+        "Content-Type": "text/html; charset=utf-8", "Content-Length": str(len(body)),
+        "Content-Encoding": "gzip" if gz else "identity"}), body)
 
 
 class _OneLine(logging.Filter):

@@ -19,7 +19,8 @@ import numpy as np
 
 from reflexcore.preset import Preset
 
-from .state import InputError, OptimizeForm, objective_for_choice
+from .tuner_state import OptimizeForm, objective_for_choice
+from .validation import InputError
 
 
 def _optimize_module():
@@ -174,7 +175,8 @@ class OptimizerController:
                 finally:
                     self.poll()
                     self.progress.running = False
-                    self.progress.message = "stopped (Start resumes)"
+                    if not self.progress.done:  # a finished run stays "finished"
+                        self.progress.message = "stopped (Start resumes)"
 
     def poll(self, blocking: bool = True) -> list[dict] | None:
         """Drain the job's new events into progress; returns them (None if not blocking and the

@@ -1,9 +1,10 @@
 """The tuner's control panel: transport, run summary and metrics, presets, initial state, the 71
-reflex sliders, and the Optimise and Rerun tabs. Widgets only: every value goes to TunerApp, which
-validates it; a refused value is put back on the widget and the sender gets a notification."""
+reflex sliders, and the Optimise and Rerun tabs. The panels own their widgets: every value goes to
+TunerApp, which validates it (a refused value is put back on the widget, the sender is notified), and
+what the app publishes arrives through its events."""
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Callable
+from typing import Any, Callable
 
 import numpy as np
 import viser
@@ -12,14 +13,12 @@ import viser.uplot as up
 from reflexcore.names import COORDS
 from reflexcore.pathway import DELAY, MUSCLE_KEYS, PARAMS, SOURCES, TARGETS
 
-from .state import OBJECTIVE_CHOICES, OptimizeForm, param_label
+from .playback import TRANSPORT
+from .push import BODIES, DURATION_RANGE, FORCE_MAX
+from .tuner_state import OBJECTIVE_CHOICES, OptimizeForm, param_label
 from .validation import (SPEED_RANGE, InputError, check_choice, check_param, check_position, check_speed, check_velocity,
                          position_range, velocity_range)
 
-if TYPE_CHECKING:
-    from .server import TunerApp
-
-TRANSPORT = ("Play", "Pause", "Step", "Reset")
 MUSCLE_TITLES = {"GLU": "gluteus", "ILI": "iliopsoas", "RF": "rectus femoris", "HAM": "hamstrings",
                  "BF": "biceps femoris s.h.", "VAS": "vasti", "GAS": "gastrocnemius", "TA": "tibialis anterior",
                  "SOL": "soleus"}
@@ -37,7 +36,7 @@ def _hint(p) -> str:
 class Panels:
     """Creates every widget and routes its events to the app; sync() copies the app state back."""
 
-    def __init__(self, server: viser.ViserServer, app: "TunerApp"):
+    def __init__(self, server: viser.ViserServer, app):
         self.server = server
         self.app = app
         self._guarded: list[tuple[Any, Callable[[], Any]]] = []
@@ -51,6 +50,9 @@ class Panels:
         self.speed = gui.add_slider("Speed (x)", min=SPEED_RANGE[0], max=SPEED_RANGE[1], step=0.1,
                                     initial_value=1.0, hint="playback speed, 0.1x to 4x real time")
         self.time_md = gui.add_markdown("t = 0.00 s")
+        self.time_slider = gui.add_slider("Time (s)", min=0.0, max=float(app.t_max()), step=0.01, initial_value=0.0,
+                                          hint="jump to any simulated time (pauses playback)")
+        self.fall_btn = gui.add_button("Jump to the fall", icon=viser.Icon.ARROW_BAR_TO_RIGHT)
         self.status_md = gui.add_markdown("")
         with gui.add_folder("View", expand_by_default=False):
             self.follow = gui.add_checkbox("Follow pelvis", initial_value=True)
@@ -59,12 +61,14 @@ class Panels:
         with gui.add_folder("Metrics", expand_by_default=True):
             self.metrics_md = gui.add_markdown("")
 
-        self._guard(self.speed, app.set_speed, lambda: app.playback.speed, check_speed)
+        self._guard(self.speed, app.set_speed, app.speed, check_speed)
+        self._guard(self.time_slider, app.seek, app.time)
+        self._button(self.fall_btn, lambda c: app.jump_to_fall())
         self.transport.on_click(self._on_transport)
         app.guard.allow(self.transport)
-        self._guard(self.follow, app.set_follow, lambda: app.scene.follow)
-        self._guard(self.show_muscles, lambda v: app.set_overlay("muscles", v), lambda: app.scene.show_muscles)
-        self._guard(self.show_grf, lambda v: app.set_overlay("grf", v), lambda: app.scene.show_grf)
+        self._guard(self.follow, app.set_follow, lambda: app.view("follow"))
+        self._guard(self.show_muscles, lambda v: app.set_overlay("muscles", v), lambda: app.view("muscles"))
+        self._guard(self.show_grf, lambda v: app.set_overlay("grf", v), lambda: app.view("grf"))
 
         tabs = gui.add_tab_group()
         with tabs.add_tab("Tune", icon=viser.Icon.ADJUSTMENTS):
@@ -74,13 +78,45 @@ class Panels:
         with tabs.add_tab("Plots", icon=viser.Icon.CHART_LINE):
             from .plots import LivePlots
             self.plots = LivePlots(server)
-            self._guard(self.plots.leg_dd, app.set_plot_leg, lambda: self.plots.leg)
+            self._guard(self.plots.leg_dd, self.plots.set_leg, lambda: self.plots.leg)
             for key, cb in self.plots.checks.items():
-                self._guard(cb, (lambda v, k=key: app.set_plot_muscle(k, v)), (lambda k=key: self.plots.shown[k]))
+                self._guard(cb, (lambda v, k=key: self.plots.set_shown(k, v)), (lambda k=key: self.plots.shown[k]))
+        with tabs.add_tab("Push", icon=viser.Icon.HAND_STOP):
+            self._build_push()
         with tabs.add_tab("Optimise", icon=viser.Icon.TRENDING_DOWN):
             self._build_optimise()
         with tabs.add_tab("Rerun", icon=viser.Icon.MOVIE):
             self._build_rerun()
+        self._subscribe(app.events)
+
+    def _subscribe(self, events) -> None:
+        """What the app publishes, shown in these widgets."""
+        def content(handle):
+            def set_content(text: str) -> None:
+                handle.content = text
+            return set_content
+        events.subscribe("settings", self.sync)
+        events.subscribe("dirty", content(self.dirty_md))
+        events.subscribe("summary", content(self.summary))
+        events.subscribe("status", content(self.status_md))
+        events.subscribe("rerun", content(self.rerun_md))
+        events.subscribe("tick", self.reconcile)
+        events.subscribe("record", lambda ro, t: self.plots.update(ro, t, self.app.body_weight))
+
+        def clock(time_text: str, metrics: str, t: float) -> None:
+            self.time_md.content = time_text
+            self.metrics_md.content = metrics
+            restore(self.time_slider, round(float(t), 2))
+        events.subscribe("clock", clock)
+
+        def optimise(p, text: str) -> None:
+            with self.server.atomic():
+                self.opt_progress.value = 100.0 * p.fraction
+                self.opt_md.content = text
+                if p.history_gen:
+                    self.opt_plot.data = (np.array(p.history_gen, float), np.array(p.history_best, float),
+                                          np.array(p.history_median, float))
+        events.subscribe("optimise", optimise)
 
     # -- plumbing --
     def _guard(self, handle, apply: Callable[[Any], Any], current: Callable[[], Any],
@@ -95,18 +131,19 @@ class Panels:
         def _(event: viser.GuiEvent) -> None:
             if event.client is None:  # our own programmatic update (sync), not a browser edit
                 return
-            self.app.handle_input(event.client, handle, apply, current)
+            if not self.app.handle_input(event.client, apply, handle.value):
+                restore(handle, current())
 
     def _button(self, handle, action: Callable[[Any], Any], locked: bool = True) -> None:
         """A button whose clicks (from a browser) run action(client) through the app's input handling."""
         self.app.guard.allow(handle)
         handle.on_click(lambda e: e.client is not None and self.app.handle_input(
-            e.client, handle, lambda _v: action(e.client), None, locked=locked))
+            e.client, lambda _v: action(e.client), None, locked=locked))
 
     def _on_transport(self, event: viser.GuiEvent) -> None:
         if event.client is None:
             return
-        self.app.handle_input(event.client, self.transport, self.app.transport, None)
+        self.app.handle_input(event.client, self.app.transport, self.transport.value)
 
     # -- presets --
     def _build_presets(self) -> None:
@@ -116,13 +153,20 @@ class Panels:
             self.preset_dd = gui.add_dropdown("Preset", names, initial_value=app.preset_key
                                               if app.preset_key in names else names[0])
             self.dirty_md = gui.add_markdown("")
+            # asked before a switch would drop unsaved changes
+            self.confirm_md = gui.add_markdown("", visible=False)
+            self.confirm_btn = gui.add_button("Discard changes and load", color="red", visible=False)
+            self.keep_btn = gui.add_button("Keep editing", visible=False)
+            self._pending_preset: str | None = None
             self.reset_all_btn = gui.add_button("Reset all to preset", icon=viser.Icon.RESTORE)
-            self.export_name = gui.add_text("Export name", initial_value=app.state.name)
+            self.export_name = gui.add_text("Export name", initial_value=app.name())
             self.export_btn = gui.add_button("Export preset (.toml)", icon=viser.Icon.DOWNLOAD)
             self.import_btn = gui.add_upload_button("Import preset (.toml)", icon=viser.Icon.UPLOAD,
                                                     mime_type=".toml,text/plain,application/toml")
-        self._guard(self.preset_dd, app.load_preset_name, lambda: app.preset_key,
+        self._guard(self.preset_dd, self._choose_preset, lambda: app.preset_key,
                     lambda v: check_choice(v, app.preset_names(), "preset"))
+        self._button(self.confirm_btn, lambda c: self._confirm_preset(True))
+        self._button(self.keep_btn, lambda c: self._confirm_preset(False))
         self._button(self.reset_all_btn, lambda c: app.reset_all())
         self._button(self.export_btn, lambda c: app.export_preset(c, self.export_name.value))
         app.guard.allow(self.export_name)
@@ -133,7 +177,33 @@ class Panels:
             if event.client is None:
                 return
             f = self.import_btn.value
-            app.handle_input(event.client, self.import_btn, lambda _v: app.import_preset(f.name, f.content), None)
+            app.handle_input(event.client, lambda _v: app.import_preset(f.name, f.content), None)
+
+    def _choose_preset(self, name: str) -> None:
+        """Load the chosen preset, or ask first when that would drop unsaved changes."""
+        app = self.app
+        if not app.is_dirty() or name == app.preset_key:
+            self._ask(None)
+            app.load_preset_name(name)
+            return
+        self._ask(name)
+        restore(self.preset_dd, app.preset_key)  # the dropdown shows what is loaded until confirmed
+
+    def _confirm_preset(self, discard: bool) -> None:
+        name, self._pending_preset = self._pending_preset, None
+        self._ask(None)
+        if discard and name is not None:
+            self.app.load_preset_name(name)
+
+    def _ask(self, name: str | None) -> None:
+        self._pending_preset = name
+        with self.server.atomic():
+            for h in (self.confirm_md, self.confirm_btn, self.keep_btn):
+                h.visible = name is not None
+            if name is not None:
+                self.confirm_md.content = (f"**Unsaved changes** ({self.app.dirty_text().split('(')[-1].rstrip(')')})"
+                                           f" would be lost by loading **{name}**.")
+                self.confirm_btn.label = f"Discard changes and load {name}"
 
     # -- initial state --
     def _build_init(self) -> None:
@@ -141,24 +211,24 @@ class Panels:
         self.pos: dict[str, viser.GuiInputHandle] = {}
         self.vel: dict[str, viser.GuiInputHandle] = {}
         with gui.add_folder("Initial state", expand_by_default=False):
-            self._init_inputs("Positions", True, position_range, "initial {c}", lambda: app.state.positions,
+            self._init_inputs("Positions", True, position_range, "initial {c}", app.position,
                               app.set_position, self.pos, check_position)
             self._init_inputs("Velocities", False, velocity_range, "initial velocity of {c}",
-                              lambda: app.state.velocities, app.set_velocity, self.vel, check_velocity)
+                              app.velocity, app.set_velocity, self.vel, check_velocity)
 
     def _init_inputs(self, title, expand, value_range, hint, current, setter, handles, check) -> None:
         """One validated number input per coordinate, in a folder; edits go through `setter`
         (check(coord, value) validates what a browser sends).
 
-        current() returns the state's dict of values at call time (loading a preset replaces it)."""
+        current(coord) returns the app's value at call time."""
         gui = self.server.gui
         with gui.add_folder(title, expand_by_default=expand):
             for c in COORDS:
                 lo, hi, unit = value_range(c)
-                h = gui.add_number(f"{c} [{unit}]", float(current()[c]), min=lo, max=hi,
+                h = gui.add_number(f"{c} [{unit}]", float(current(c)), min=lo, max=hi,
                                    step=1e-5, hint=f"{hint.format(c=c)}, {lo:g} to {hi:g} {unit}")
                 handles[c] = h
-                self._guard(h, (lambda v, c=c: setter(c, v)), (lambda c=c: current()[c]),
+                self._guard(h, (lambda v, c=c: setter(c, v)), (lambda c=c: current(c)),
                             (lambda v, c=c: check(c, v)))
 
     # -- reflex parameters --
@@ -173,18 +243,41 @@ class Panels:
                 with gui.add_folder(f"{t} · {MUSCLE_TITLES[t]} ← {', '.join(SOURCES[t])}", expand_by_default=False):
                     for p in (p for p in PARAMS if p.target == t):
                         h = gui.add_slider(param_label(p.name), min=p.lower, max=p.upper, step=0.001,
-                                           initial_value=float(app.state.value(p.name)), hint=_hint(p))
+                                           initial_value=float(app.param(p.name)), hint=_hint(p))
                         self.sliders[p.name] = h
                         self._guard(h, (lambda v, n=p.name: app.set_param(n, v)),
-                                    (lambda n=p.name: app.state.value(n)), (lambda v, n=p.name: check_param(n, v)))
+                                    (lambda n=p.name: app.param(n)), (lambda v, n=p.name: check_param(n, v)))
                     b = gui.add_button(f"Reset {t}", icon=viser.Icon.RESTORE)
                     self._button(b, lambda c, t=t: app.reset_target(t))
                     self.reset_btns[t] = b
 
+    # -- push --
+    def _build_push(self) -> None:
+        gui, app = self.server.gui, self.app
+        f = app.push_settings()
+        gui.add_markdown("A constant force at the body's centre of mass, in the sagittal plane "
+                         "(0 deg forward, 90 deg up, 180 deg backward); the run is simulated again with it.")
+        self.push = {
+            "body": gui.add_dropdown("Body", BODIES, initial_value=f["body"]),
+            "force": gui.add_number("Force (N)", float(f["force"]), min=0.0, max=FORCE_MAX, step=1.0),
+            "direction": gui.add_number("Direction (deg)", float(f["direction"]), min=-180.0, max=180.0, step=1.0),
+            "start": gui.add_number("Start (s)", float(f["start"]), min=0.0, max=600.0, step=0.01),
+            "duration": gui.add_number("Duration (s)", float(f["duration"]), min=DURATION_RANGE[0],
+                                       max=DURATION_RANGE[1], step=0.01),
+        }
+        for k, h in self.push.items():
+            self._guard(h, (lambda v, k=k: app.set_push_field(k, v)), (lambda k=k: app.push_settings()[k]))
+        self.push_btn = gui.add_button("Push at the start time", icon=viser.Icon.HAND_STOP, color="orange")
+        self.push_now_btn = gui.add_button("Push now (at the playback time)", icon=viser.Icon.PLAYER_PLAY)
+        self.push_clear_btn = gui.add_button("Remove the push", icon=viser.Icon.X)
+        self._button(self.push_btn, lambda c: app.apply_push())
+        self._button(self.push_now_btn, lambda c: app.apply_push(now=True))
+        self._button(self.push_clear_btn, lambda c: app.clear_push())
+
     # -- optimise --
     def _build_optimise(self) -> None:
         gui, app = self.server.gui, self.app
-        f = app.opt_form
+        f = app.opt_settings()
         self.opt = {
             "objective": gui.add_dropdown("Objective", OBJECTIVE_CHOICES, initial_value=f.objective,
                                           hint="a row of the paper's Table 3 (Bunz et al. 2025), or the loaded preset's own objective"),
@@ -196,7 +289,7 @@ class Panels:
                                        hint="simulated seconds per candidate (t_max of the objective)"),
         }
         for k, h in self.opt.items():
-            self._guard(h, (lambda v, k=k: app.set_opt_field(k, v)), (lambda k=k: getattr(app.opt_form, k)),
+            self._guard(h, (lambda v, k=k: app.set_opt_field(k, v)), (lambda k=k: getattr(app.opt_settings(), k)),
                         (lambda v, k=k: OptimizeForm.check(k, v)))
         self.opt_start = gui.add_button(
             "Start / resume", icon=viser.Icon.PLAYER_PLAY, color="green",
@@ -227,22 +320,23 @@ class Panels:
 
     # -- state -> widgets --
     def sync(self) -> None:
-        """Copy the app state into every widget (after a preset load, reset or best-params load)."""
-        st = self.app.state
+        """Copy the app's settings into every widget (after a preset load, reset or best-params load)."""
+        app = self.app
         with self.server.atomic():
             for n, h in self.sliders.items():
-                h.value = float(st.value(n))
+                h.value = float(app.param(n))
             for c, h in self.pos.items():
-                h.value = float(st.positions[c])
+                h.value = float(app.position(c))
             for c, h in self.vel.items():
-                h.value = float(st.velocities[c])
-            names = self.app.preset_names()
+                h.value = float(app.velocity(c))
+            names = app.preset_names()
             if tuple(self.preset_dd.options) != tuple(names):
                 self.preset_dd.options = names
-            if self.app.preset_key in names:
-                self.preset_dd.value = self.app.preset_key
-            self.export_name.value = st.name
-        self.sync_dirty()
+            if app.preset_key in names:
+                self.preset_dd.value = app.preset_key
+            self.export_name.value = app.name()
+            self.time_slider.max = float(app.t_max())
+        self.dirty_md.content = app.dirty_text()
 
     def reconcile(self, settle_s: float = 2.0) -> int:
         """Put back any widget whose value differs from the server's for longer than settle_s.
@@ -262,9 +356,6 @@ class Panels:
             except Exception:  # noqa: BLE001 - best effort
                 pass
         return n
-
-    def sync_dirty(self) -> None:
-        self.dirty_md.content = self.app.state.dirty_text()
 
 
 def restore(handle, value: Any) -> None:

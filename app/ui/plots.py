@@ -2,12 +2,16 @@
 of both feet in body weights, and joint angles; each shows the last WINDOW_S s up to the cursor."""
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import viser
 import viser.uplot as up
 
 from reflexcore.names import COORDS, MUSCLE_BASES, MUSCLES
 from reflexcore.pathway import KEY_OF_BASE
+
+from .validation import InputError, check_choice, short_repr
 
 WINDOW_S = 10.0   # s of history shown
 MAX_POINTS = 400  # samples per series sent to the browser (decimated)
@@ -72,13 +76,15 @@ class LivePlots:
                                      width=1.5, dash=[] if side == "r" else [5, 4]))
         return tuple(out)
 
-    def set_leg(self, leg: str) -> None:
-        self.leg = leg
+    def set_leg(self, leg: Any) -> None:
+        self.leg = check_choice(leg, tuple(LEGS), "leg")
         self.act.series = self._act_series()
         self._last = None
 
-    def set_shown(self, key: str, on: bool) -> None:
-        self.shown[key] = bool(on)
+    def set_shown(self, key: str, on: Any) -> None:
+        if not isinstance(on, bool):
+            raise InputError(f"{key} = {short_repr(on)} is not true/false")
+        self.shown[key] = on
         self.act.series = self._act_series()
 
     def update(self, rollout, t: float, body_weight: float) -> None:

@@ -1,4 +1,5 @@
-"""Wiring of the browser tuner: state + background simulation + playback clock + scene + panels.
+"""The browser tuner: TunerApp holds the settings, the playback clock, the background simulation
+and the optimiser behind one lock, and emits events (app.ui.events) that the panels subscribe to.
 
 One TunerApp per viser server; every browser tab sees the same simulation (GUI and scene are
 server-wide), notifications go to the tab that caused them. Widget callbacks run on viser's thread
@@ -11,13 +12,11 @@ import contextlib
 import math
 import os
 import shutil
-import signal
-import socket
-import subprocess
+import sys
 import tempfile
 import threading
 import time
-import urllib.parse
+import traceback
 from pathlib import Path
 from typing import Any, Callable
 
@@ -26,12 +25,18 @@ import viser
 
 from reflexcore.preset import Preset, PresetError, load_preset
 
+from .events import Events
 from .guard import MessageGuard
 from .optimizer import OptimizerController
+from .panels import Panels
+from .playback import TRANSPORT, Playback, end_text, sample_index
+from .push import BODIES, DURATION_RANGE, FORCE_MAX, Push, check_push, recovery_text
+from .rerun_viewer import RerunViewer
+from .run_summary import RunSummary
+from .scene import GaitScene
 from .sim import RECORD_DT, SimRunner, SimUpdate
-from .validation import short_repr
-from .state import (InputError, OptimizeForm, Playback, RunSummary, TunerState, check_choice, end_text,
-                    sample_index)
+from .tuner_state import OptimizeForm, TunerState
+from .validation import InputError, check_choice, check_number, short_repr
 
 FPS = 40  # render loop rate (frames sent per second while playing)
 MAX_IMPORTED = 20  # imported presets kept in memory (the dropdown's session entries)
@@ -106,16 +111,16 @@ class TunerApp:
         self.state = TunerState(first)
         self.playback = Playback(RECORD_DT)
         self.opt_form = OptimizeForm(duration=min(10.0, self.state.objective.t_max))
+        self.push_form = dict(body="torso", force=200.0, direction=0.0, start=2.0, duration=0.2)
         self._own_workdir = workdir is None
         self.workdir = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix="reflexgait-serve-"))
         self.workdir.mkdir(parents=True, exist_ok=True)
         # the optimisation gets all cores but one (the page and the preview keep theirs)
         workers = opt_workers or max(1, (os.cpu_count() or 2) - 1)
         self.optimizer = OptimizerController(self.workdir / "optimize", workers=workers)
-        self.rerun_port = rerun_port
-        self._rerun_proc: subprocess.Popen | None = None
-        self._rerun_lock = threading.Lock()
+        self.rerun = RerunViewer(rerun_port)
         self.fps = fps
+        self.events = Events()
 
         # simulation results of the current generation
         self.rollout = None
@@ -130,13 +135,11 @@ class TunerApp:
         self._force = True      # redraw the scene on the next frame
         self._opt_dirty = True  # refresh the Optimise panel on the next tick
 
-        from .scene import GaitScene
         self.scene = GaitScene(server)
         self.guard = MessageGuard(server, on_refuse=self._on_refused)
-        from .panels import Panels
-        self.panels = Panels(server, self)
+        self.panels = Panels(server, self)  # subscribes to self.events; the app never touches its widgets
         self.guard.install()
-        self.panels.sync()
+        self.events.emit("settings")
         server.on_client_connect(self._on_connect)
 
         self.runner = SimRunner(self._on_sim_update)
@@ -161,28 +164,62 @@ class TunerApp:
         if client is not None:
             self.notify(client, "Value refused", text)
 
-    def handle_input(self, client, handle, apply: Callable[[Any], Any], current: Callable[[], Any] | None,
-                     locked: bool = True) -> bool:
-        """Apply one browser edit (under the lock unless `locked` is False: slow actions that lock
-        what they touch themselves); refused values (InputError) are put back on the widget and the
-        sender is notified. Returns True if accepted."""
+    def handle_input(self, client, apply: Callable[[Any], Any], value: Any, locked: bool = True) -> bool:
+        """Apply one browser edit, apply(value) (under the lock unless `locked` is False: slow actions
+        that lock what they touch themselves); a refusal (InputError) is notified to the sender.
+        Returns True if accepted (the caller puts a refused widget back)."""
         with self.lock if locked else contextlib.nullcontext():
             try:
-                apply(handle.value)
+                apply(value)
                 return True
             except InputError as e:
-                if current is not None:
-                    from .panels import restore
-                    restore(handle, current())
                 self.notify(client, "Value refused", str(e))
                 return False
             except Exception as e:  # noqa: BLE001 - never let one bad event take the page down
                 log_error("input handler", e)
-                if current is not None:
-                    from .panels import restore
-                    restore(handle, current())
                 self.notify(client, "Error", f"{type(e).__name__}: {e}")
                 return False
+
+    # --- queries (what the panels show) ------------------------------------------------------------
+    def param(self, name: str) -> float:
+        return self.state.value(name)
+
+    def position(self, coord: str) -> float:
+        return float(self.state.positions[coord])
+
+    def velocity(self, coord: str) -> float:
+        return float(self.state.velocities[coord])
+
+    def name(self) -> str:
+        return self.state.name
+
+    def dirty_text(self) -> str:
+        return self.state.dirty_text()
+
+    def is_dirty(self) -> bool:
+        return self.state.dirty
+
+    def speed(self) -> float:
+        return self.playback.speed
+
+    def time(self) -> float:
+        return round(self.playback.t, 2)
+
+    def t_max(self) -> float:
+        return self.state.objective.t_max
+
+    def push_settings(self) -> dict:
+        return self.push_form
+
+    def view(self, which: str) -> bool:
+        return {"follow": self.scene.follow, "muscles": self.scene.show_muscles, "grf": self.scene.show_grf}[which]
+
+    def opt_settings(self) -> OptimizeForm:
+        return self.opt_form
+
+    @property
+    def body_weight(self) -> float:
+        return self.scene.body_weight
 
     # --- settings -> restart --------------------------------------------------------------------
     def _restart(self) -> None:
@@ -194,8 +231,9 @@ class TunerApp:
             self.preview_wall_s = self.final_wall_s = None
             self.sim_error = ""
             self.playback.restart()
-            self.panels.sync_dirty()
-            self.panels.summary.content = "*simulating…*"
+            self.events.emit("status", "")  # a message about the old run ("Fell at ...") goes with it
+            self.events.emit("dirty", self.state.dirty_text())
+            self.events.emit("summary", "*simulating…*")
             self.runner.request(self.state.snapshot())
 
     @_locked
@@ -216,19 +254,19 @@ class TunerApp:
     @_locked
     def reset_target(self, target: str) -> None:
         self.state.reset_target(target)
-        self.panels.sync()
+        self.events.emit("settings")
         self._restart()
 
     @_locked
     def reset_params(self) -> None:
         self.state.set_params(self.state.preset.params)
-        self.panels.sync()
+        self.events.emit("settings")
         self._restart()
 
     @_locked
     def reset_all(self) -> None:
         self.state.reset_all()
-        self.panels.sync()
+        self.events.emit("settings")
         self._restart()
 
     def preset_names(self) -> list[str]:
@@ -240,7 +278,7 @@ class TunerApp:
         self.state.load(self.library.load(name))
         self.preset_key = name
         self.opt_form.duration = min(self.opt_form.duration, self.state.objective.t_max)
-        self.panels.sync()
+        self.events.emit("settings")
         self._restart()
 
     @_locked
@@ -252,7 +290,7 @@ class TunerApp:
         key = self.library.add(preset, keep=self.preset_key)
         self.state.load(preset)
         self.preset_key = key
-        self.panels.sync()
+        self.events.emit("settings")
         self._restart()
         return preset
 
@@ -271,13 +309,13 @@ class TunerApp:
     @_locked
     def set_params_vector(self, x) -> None:
         self.state.set_params(x)
-        self.panels.sync()
+        self.events.emit("settings")
         self._restart()
 
     # --- playback ----------------------------------------------------------------------------------
     @_locked
     def transport(self, action: Any) -> None:
-        a = check_choice(action, ("Play", "Pause", "Step", "Reset"), "playback action")
+        a = check_choice(action, TRANSPORT, "playback action")
         pb = self.playback
         if a == "Play":
             if self.final and self.rollout is not None and pb.t >= self.rollout.time[-1] - 1e-9:
@@ -286,11 +324,70 @@ class TunerApp:
         elif a == "Pause":
             pb.pause()
         elif a == "Step":
-            end = self.rollout.time[-1] if self.rollout is not None and len(self.rollout.time) else 0.0
-            pb.step(end)
+            pb.step(self._recorded_end())
+        elif a == "Back":
+            pb.step_back()
         else:
             pb.reset()
-        self.panels.status_md.content = pb.message
+        self.events.emit("status", pb.message)
+
+    def _recorded_end(self) -> float:
+        ro = self.rollout
+        return float(ro.time[-1]) if ro is not None and len(ro.time) else 0.0
+
+    @_locked
+    def seek(self, t: Any) -> float:
+        """Jump to time t (s) of the run; a time not simulated yet is refused."""
+        t = check_number(t, 0.0, self.state.objective.t_max, "time", "s")
+        end = self._recorded_end()
+        if t > end + 1e-9:
+            raise InputError(f"time = {t:.2f} s is not simulated yet (the record ends at {end:.2f} s)")
+        self.playback.seek(t, end)
+        self.events.emit("status", "")
+        return self.playback.t
+
+    @_locked
+    def jump_to_fall(self) -> float:
+        """Jump to the last recorded moment before the fall of a run that fell."""
+        ro = self.rollout
+        if ro is None or not self.final or ro.status not in ("fell", "diverged"):
+            raise InputError("this run does not fall" if self.final else "the run is still simulating")
+        self.playback.seek(float(ro.time[-1]), float(ro.time[-1]))
+        self.events.emit("status", end_text(ro.status, float(ro.t_sim)))
+        return self.playback.t
+
+    # --- push ------------------------------------------------------------------------------------
+    def set_push_field(self, k: str, v: Any) -> None:
+        """One field of the push form (validated when the push is applied, and here where it can be)."""
+        if k == "body":
+            v = check_choice(v, BODIES, "push body")
+        elif k in ("force", "direction", "start", "duration"):
+            lo, hi = {"force": (0.0, FORCE_MAX), "direction": (-180.0, 180.0),
+                      "start": (0.0, 600.0), "duration": DURATION_RANGE}[k]
+            v = check_number(v, lo, hi, f"push {k}")
+        else:
+            raise InputError(f"unknown push setting {short_repr(k)}")
+        self.push_form[k] = v
+
+    @_locked
+    def apply_push(self, now: bool = False) -> Push:
+        """Re-simulate with the form's push (at the playback time with now=True)."""
+        f = dict(self.push_form)
+        if now:
+            f["start"] = round(self.playback.t, 3)
+        push = check_push(f["body"], f["force"], f["direction"], f["start"], f["duration"],
+                          self.state.objective.t_max)
+        self.state.set_push(push)
+        self._restart()
+        if now:
+            self.playback.seek(push.start, push.start)
+        return push
+
+    @_locked
+    def clear_push(self) -> None:
+        if self.state.push is not None:
+            self.state.set_push(None)
+            self._restart()
 
     @_locked
     def set_speed(self, v: Any) -> None:
@@ -308,15 +405,6 @@ class TunerApp:
         setattr(self.scene, "show_muscles" if which == "muscles" else "show_grf", v)
         self._force = True
 
-    def set_plot_leg(self, v: Any) -> None:
-        from .plots import LEGS
-        self.panels.plots.set_leg(check_choice(v, tuple(LEGS), "leg"))
-
-    def set_plot_muscle(self, key: str, v: Any) -> None:
-        if not isinstance(v, bool):
-            raise InputError(f"{key} = {short_repr(v)} is not true/false")
-        self.panels.plots.set_shown(key, v)
-
     # --- simulation results --------------------------------------------------------------------
     def _on_sim_update(self, upd: SimUpdate) -> None:
         with self.lock:
@@ -325,7 +413,7 @@ class TunerApp:
             if upd.phase == "error":
                 self.sim_error = upd.message
                 self.final = True
-                self.panels.summary.content = f"**Simulation error:** {upd.message}"
+                self.events.emit("summary", f"**Simulation error:** {upd.message}")
                 self.notify(None, "Simulation error", upd.message)
                 return
             if upd.phase == "preview":
@@ -339,7 +427,7 @@ class TunerApp:
                 self.full, self.final_wall_s = upd.summary, upd.wall_s
                 self.rollout = upd.rollout
                 self.final = True
-            self.panels.summary.content = self.summary_markdown()
+            self.events.emit("summary", self.summary_markdown())
             self._force = True
 
     def summary_markdown(self) -> str:
@@ -352,11 +440,15 @@ class TunerApp:
             lines.append(f"**Full run ({self.full.horizon:g} s):** {self.full.text}")
         elif not self.final:
             lines.append("*full run simulating…*")
+        push = self.state.push
+        if push is not None:
+            res = self.full.push_result if self.full is not None else None
+            lines.append(f"**Push:** {push.text()}" + (f" · {recovery_text(push, res)}" if res else " · *simulating…*"))
         return "  \n".join(lines) or "*simulating…*"
 
     def metrics_markdown(self, t: float, i: int | None) -> str:
         s = self.full or self.preview
-        g = (s.gait or {}) if s else {}
+        g = s.data if s else {}
 
         def f(v, fmt, unit=""):
             return (fmt.format(v) + unit) if isinstance(v, (int, float)) and math.isfinite(v) else "–"
@@ -367,7 +459,7 @@ class TunerApp:
         jtxt = f(s.J, "{:.4g}") if s else "–"
         jlab = f"J ({s.horizon:g} s)" if s else "J"
         rows = [("time", f(t, "{:.2f}", " s")), ("distance (COM)", f(dist, "{:.2f}", " m")),
-                ("velocity", f(g.get("mean_velocity"), "{:.2f}", " m/s")),
+                ("velocity", f(g.get("velocity"), "{:.2f}", " m/s")),
                 ("stride length", f(g.get("stride_length"), "{:.2f}", " m")),
                 ("stride duration", f(g.get("stride_duration"), "{:.2f}", " s")),
                 ("gait", cls), (jlab, jtxt)]
@@ -401,10 +493,12 @@ class TunerApp:
                     ro = self.rollout
                     avail = float(ro.time[-1]) if ro is not None and len(ro.time) else None
                     status = ro.status if ro is not None else "running"
+                    # the run's own end time (the summary's), not the last 10 ms sample before it
+                    t_end = float(ro.t_sim) if ro is not None else 0.0
                     stopped = self.playback.advance(dt, avail, self.final,
-                                                    end_text(status, avail or 0.0) if self.final else "")
+                                                    end_text(status, t_end) if self.final else "")
                     if stopped:
-                        self.panels.status_md.content = self.playback.message
+                        self.events.emit("status", self.playback.message)
                         if status in ("fell", "diverged"):
                             self.notify(None, "Playback stopped", self.playback.message, color="yellow")
                     t = self.playback.t
@@ -429,18 +523,17 @@ class TunerApp:
                         mode = ("playing" if self.playback.playing else "paused") + f" at {self.playback.speed:g}x"
                         if self.playback.waiting:
                             mode += " · waiting for the simulation"
-                        self.panels.time_md.content = f"**t = {t:.2f} s**{end} · {mode}"
-                        self.panels.metrics_md.content = self.metrics_markdown(t, i)
+                        self.events.emit("clock", f"**t = {t:.2f} s**{end} · {mode}", self.metrics_markdown(t, i), t)
                 if now >= next_plot:
                     next_plot = now + 0.2
                     with self.lock:
                         ro = self.rollout
-                    self.panels.plots.update(ro, t, self.scene.body_weight)
+                    self.events.emit("record", ro, t)
                 if now >= next_opt:
                     next_opt = now + 0.3
                     self._opt_tick()
                     with self.lock:
-                        self.panels.reconcile()
+                        self.events.emit("tick")
             except Exception as e:  # noqa: BLE001 - the loop must survive anything
                 log_error("render loop", e)
                 time.sleep(0.5)
@@ -473,7 +566,8 @@ class TunerApp:
 
     def opt_start(self) -> None:
         ckpt = self.optimizer.start(self.state.current_preset(), self.opt_form)
-        self.panels.opt_md.content = f"*{self.optimizer.progress.message}* (checkpoint `{ckpt.name}`)"
+        self.events.emit("optimise", self.optimizer.progress,
+                         f"*{self.optimizer.progress.message}* (checkpoint `{ckpt.name}`)")
 
     def opt_stop(self) -> None:
         self.optimizer.stop()
@@ -501,14 +595,10 @@ class TunerApp:
         def f(v, fmt):
             return fmt.format(v) if v is not None else "–"
         eta = f(p.eta_s, "{:.0f} s")
-        self.panels.opt_progress.value = 100.0 * p.fraction
-        self.panels.opt_md.content = (
+        self.events.emit("optimise", p, (
             f"**{'running' if p.running else p.message or 'idle'}** · generation {p.generation}/{p.generations}  \n"
             f"best J {f(p.best, '{:.5g}')} · median J {f(p.median, '{:.5g}')} · sigma {f(p.sigma, '{:.3g}')}  \n"
-            f"{p.evals} evals · {f(p.evals_per_s, '{:.1f}')} evals/s · ETA {eta}")
-        if p.history_gen:
-            self.panels.opt_plot.data = (np.array(p.history_gen, float), np.array(p.history_best, float),
-                                         np.array(p.history_median, float))
+            f"{p.evals} evals · {f(p.evals_per_s, '{:.1f}')} evals/s · ETA {eta}"))
 
     # --- rerun ---------------------------------------------------------------------------------------
     def _write_rrd(self) -> Path:
@@ -530,38 +620,13 @@ class TunerApp:
         client.send_file_download(path.name, path.read_bytes(), save_immediately=True)
 
     def start_rerun_web(self) -> str:
-        """Serve the current run in the Rerun web viewer on 127.0.0.1 (a `rerun` subprocess); returns the link."""
-        exe = shutil.which("rerun")
-        if exe is None:
-            raise InputError("the `rerun` command is not installed")
-        with self._rerun_lock:
-            path = self._write_rrd()
-            self.stop_rerun_web()
-            web = self.rerun_port or _free_port()
-            grpc = _free_port()
-            # --bind 127.0.0.1: the viewer and its gRPC proxy listen on this machine only
-            self._rerun_proc = subprocess.Popen(
-                [exe, str(path), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web),
-                 "--port", str(grpc)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                start_new_session=True)  # its own process group: `rerun` is a wrapper that spawns the viewer
-            proxy = urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
-            link = f"http://127.0.0.1:{web}/?url={proxy}"
-            self.panels.rerun_md.content = f"Rerun web viewer: [{link}]({link})"
-            return link
+        """Serve the current run in the Rerun web viewer on 127.0.0.1; returns the link."""
+        link = self.rerun.start(self._write_rrd())
+        self.events.emit("rerun", f"Rerun web viewer: [{link}]({link})")
+        return link
 
     def stop_rerun_web(self) -> None:
-        """Stop the viewer: its whole process group, since the `rerun` entry point runs the viewer as a child."""
-        p, self._rerun_proc = self._rerun_proc, None
-        if p is None:
-            return
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(p.pid, signal.SIGTERM)
-            deadline = time.monotonic() + 5.0
-            while _group_alive(p) and time.monotonic() < deadline:
-                time.sleep(0.05)
-            if _group_alive(p):
-                os.killpg(p.pid, signal.SIGKILL)
-        p.poll()
+        self.rerun.stop()
 
     # --- lifecycle -------------------------------------------------------------------------------
     def close(self) -> None:
@@ -577,30 +642,10 @@ class TunerApp:
 
 def log_error(where: str, e: BaseException) -> None:
     """One line on stderr for an unexpected error: what, and the innermost frame it came from."""
-    import sys
-    import traceback
-
     tb = traceback.extract_tb(e.__traceback__)
     at = f" at {Path(tb[-1].filename).name}:{tb[-1].lineno}" if tb else ""
     msg = " ".join(str(e).split())[:300]
     print(f"reflexgait: error in {where}{at}: {type(e).__name__}: {msg}", file=sys.stderr, flush=True)
-
-
-def _group_alive(p: subprocess.Popen) -> bool:
-    """Whether a live (non-zombie) process of p's process group is left."""
-    p.poll()  # reap the wrapper if it has exited
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        with contextlib.suppress(OSError, IndexError, ValueError):
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-            if int(fields[2]) == p.pid and fields[0] != "Z":
-                return True
-    return False
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "walk_fwd", rerun_port: int | None = None,

@@ -14,9 +14,12 @@ import traceback
 from dataclasses import dataclass
 from typing import Callable
 
-from .state import PREVIEW_HORIZON, RunSummary, Snapshot, summarise
+from .push import recovery
+from .run_summary import RunSummary, summarise
+from .tuner_state import Snapshot
 
 RECORD_DT = 0.01  # s between recorded samples (playback interpolates between them)
+PREVIEW_HORIZON = 10.0  # s: simulated seconds summarised right after a change
 
 
 @dataclass
@@ -29,6 +32,17 @@ class SimUpdate:
     summary: RunSummary | None = None
     wall_s: float = 0.0               # s from the request to this publication
     message: str = ""
+
+
+def with_push_result(summary: RunSummary, rollout, push) -> RunSummary:
+    """The summary with what the gait did after `push` (None: unchanged)."""
+    if push is None:
+        return summary
+    from reflexcore import gait
+
+    g = gait.analyze(rollout.time, rollout.coords, rollout.grf, rollout.com, rollout.body_weight, rollout.fell)
+    return dataclasses.replace(summary, push_result=recovery(push, g.heel_strikes_r, rollout.status,
+                                                            float(rollout.t_sim)))
 
 
 class SimRunner:
@@ -48,6 +62,7 @@ class SimRunner:
         self._stopping = False
         self._busy = False
         self._sim = None
+        self._xfrc = None
         self._thread = threading.Thread(target=self._loop, name="reflexgait-sim", daemon=True)
         self._thread.start()
 
@@ -109,30 +124,53 @@ class SimRunner:
         if self._sim is None:
             from reflexcore.simulator import BatchSimulator
             self._sim = BatchSimulator(1, nthread=1)
+            # external forces per body (N, N m; world frame): the simulator's kernel writes only
+            # qfrc_applied, so a push set here stays until we clear it
+            self._xfrc = self._sim.batch.bind("xfrc_applied")
         return self._sim
+
+    def _reset(self, sim, snap: Snapshot, t_end: float) -> None:
+        sim.reset(snap.params, snap.coords, snap.velocities, t_end=t_end, record_dt=self.record_dt)
+        self._xfrc[...] = 0.0
+
+    def _advance(self, sim, push) -> int:
+        """Step one chunk, split at the push's first and last step so that the force acts on
+        exactly the steps in [start, start + duration); returns how many runs still run (0 or 1)."""
+        n = self.chunk
+        if push is not None:
+            k = int(sim.kstep[0])
+            k0 = int(round(push.start / sim.dt))
+            k1 = k0 + max(1, int(round(push.duration / sim.dt)))
+            nxt = next((b for b in (k0, k1) if b > k), None)
+            if nxt is not None:
+                n = min(n, nxt - k)
+            body = sim.model.body(push.body).id
+            self._xfrc[0, body, :3] = push.vector() if k0 <= k < k1 else (0.0, 0.0, 0.0)
+        return sim.step(n)
 
     def _run(self, snap: Snapshot, t_req: float) -> None:
         sim = self._simulator()
         obj = snap.objective
         horizon = min(self.preview_horizon, obj.t_max)
         # Preview: the first `horizon` s, scored as if t_max were the horizon.
-        sim.reset(snap.params, snap.coords, snap.velocities, t_end=horizon, record_dt=self.record_dt)
-        while sim.step(self.chunk):
+        self._reset(sim, snap, horizon)
+        while self._advance(sim, snap.push):
             if self._superseded():
                 return
         ro = sim.rollout(0)
         pre_obj = dataclasses.replace(obj, t_max=horizon)
         summary = summarise(ro, pre_obj, horizon)
         if horizon >= obj.t_max:
+            summary = with_push_result(summary, ro, snap.push)
             self._publish(SimUpdate(snap.generation, "preview", ro, summary, time.perf_counter() - t_req))
             self._publish(SimUpdate(snap.generation, "final", ro, summary, time.perf_counter() - t_req))
             return
         self._publish(SimUpdate(snap.generation, "preview", ro, summary, time.perf_counter() - t_req))
         # Full run (deterministic: its first `horizon` s repeat the preview exactly).
-        sim.reset(snap.params, snap.coords, snap.velocities, t_end=obj.t_max, record_dt=self.record_dt)
+        self._reset(sim, snap, obj.t_max)
         dt = sim.dt
         next_partial = horizon
-        while sim.step(self.chunk):
+        while self._advance(sim, snap.push):
             if self._superseded():
                 return
             t = float(sim.kstep[0]) * dt
@@ -141,5 +179,5 @@ class SimRunner:
                 self._publish(SimUpdate(snap.generation, "partial", sim.rollout(0), None,
                                         time.perf_counter() - t_req))
         ro = sim.rollout(0)
-        summary = summarise(ro, obj, obj.t_max)
+        summary = with_push_result(summarise(ro, obj, obj.t_max), ro, snap.push)
         self._publish(SimUpdate(snap.generation, "final", ro, summary, time.perf_counter() - t_req))
