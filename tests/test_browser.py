@@ -102,6 +102,26 @@ def slider_thumb(page, app, name: str):
     return page.locator(f'[id="{app.panels.sliders[name]._impl.uuid}"] [role="slider"]')
 
 
+DOCS_SHOTS = Path(__file__).resolve().parent.parent / "docs" / "screenshots"
+
+
+def docs_shot(page, name: str) -> Path:
+    """A screenshot for docs/screenshots/ (the page at 1400x900, reduced to 256 colours: small PNGs)."""
+    from PIL import Image
+
+    DOCS_SHOTS.mkdir(parents=True, exist_ok=True)
+    path = DOCS_SHOTS / f"{name}.png"
+    close = page.locator(".mantine-Notification-root").filter(has_text="Software WebGL").locator("button")
+    if close.count():
+        close.first.click()
+        time.sleep(0.5)
+    raw = path.with_suffix(".raw.png")
+    page.screenshot(path=str(raw))
+    Image.open(raw).convert("RGB").quantize(256).save(path, optimize=True)
+    raw.unlink()
+    return path
+
+
 def open_tab(page, name: str) -> None:
     page.get_by_role("tab", name=name).click()
 
@@ -134,8 +154,8 @@ def test_page_loads_with_71_bounded_sliders(page, tuner, fresh, screenshots_dir)
         n, lo, hi = found[p.name]
         assert n == 1, p.name
         assert (float(lo), float(hi)) == (p.lower, p.upper), p.name
-    # all parameter sliders plus the playback speed slider, nothing else
-    assert page.locator('[role="slider"]').count() == 72
+    # all parameter sliders plus the playback speed and time sliders, nothing else
+    assert page.locator('[role="slider"]').count() == 73
     wait_for(lambda: "Preview" in page.locator("body").inner_text(), what="the preview summary on the page")
     body = page.locator("body").inner_text()
     # the preview summary is the server's own text for the loaded preset's run
@@ -181,7 +201,7 @@ def test_switching_presets_resets(page, tuner, fresh, screenshots_dir):
     keep.wait_for(timeout=20000)  # asked first: nothing changed yet
     assert app.state.preset.name == "walk_fwd" and app.state.value("kF.VAS.VAS") == 0.9
     assert "would be lost by loading walk_alt" in page.locator("body").inner_text()
-    page.screenshot(path=str(screenshots_dir / "03a_unsaved_changes_asked.png"))
+    docs_shot(page, "unsaved_changes_asked")
     keep.click()
     wait_for(lambda: keep.count() == 0 or not keep.is_visible(), what="the question to go")
     assert app.state.preset.name == "walk_fwd" and app.state.value("kF.VAS.VAS") == 0.9
@@ -472,3 +492,128 @@ def test_the_page_sends_nothing_the_guard_refuses(page, tuner):
     server, app = tuner
     page_id = min(server.get_clients())
     assert not [t for c, t in app.refusals if c == page_id]
+
+
+def test_sliders_are_named_and_arrow_keys_stay_on_them(page, tuner, fresh):
+    """Every slider's accessible name is its label (the parameter name); arrow keys on a focused
+    slider move the slider only, while on the 3D view they still turn the camera."""
+    server, app = tuner
+    open_tab(page, "Tune")
+    names = page.evaluate("""() => [...document.querySelectorAll('[role="slider"]')].map(
+        t => t.getAttribute("aria-label"))""")
+    assert set(p.name for p in pathway.PARAMS) <= set(names) and "Speed (x)" in names and "Time (s)" in names
+    expand(page, "SOL · soleus")
+    thumb = page.get_by_role("slider", name="kL.SOL.SOL", exact=True)
+    thumb.wait_for(timeout=10000)
+    assert thumb.count() == 1
+    client = server.get_clients()[min(server.get_clients())]
+    v0 = app.state.value("kL.SOL.SOL")
+    cam0 = np.array(client.camera.position)
+    thumb.focus()
+    for _ in range(3):
+        page.keyboard.press("ArrowRight")
+    page.keyboard.down("ArrowLeft")
+    time.sleep(0.6)
+    page.keyboard.up("ArrowLeft")
+    wait_for(lambda: app.state.value("kL.SOL.SOL") != v0, what="the slider to move by keyboard")
+    time.sleep(0.8)
+    assert np.allclose(client.camera.position, cam0, atol=1e-6)  # the camera did not move
+    # the same key on the 3D view does turn the camera (so the check above can fail)
+    page.mouse.click(900, 600)
+    page.keyboard.down("ArrowLeft")
+    time.sleep(0.8)
+    page.keyboard.up("ArrowLeft")
+    wait_for(lambda: not np.allclose(client.camera.position, cam0, atol=1e-3), what="the camera to turn")
+    expand(page, "SOL · soleus")
+    app.reset_all()
+    # the camera presets put it back; a screenshot of the 3D view downloads as PNG
+    page.get_by_text("View", exact=True).first.click()
+    page.get_by_role("button", name="Front", exact=True).click()
+    wait_for(lambda: client.camera.position[0] > 2.0, what="the front view")
+    page.get_by_role("button", name="Side", exact=True).click()
+    wait_for(lambda: np.allclose(client.camera.position, (0.4, -2.9, 1.15), atol=1e-3), what="the side view")
+    with page.expect_download(timeout=60000) as dl:
+        page.get_by_role("button", name="Screenshot of the 3D view (PNG)").click()
+    png = dl.value.path().read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
+    page.get_by_text("View", exact=True).first.click()
+
+
+def _time_input(page, app):
+    return page.locator(f'[id="{app.panels.time_slider._impl.uuid}"]').locator("xpath=..").locator(
+        "input.mantine-NumberInput-input")
+
+
+def test_timeline_scrubber_moves_pose_plots_and_metrics(page, tuner, fresh):
+    server, app = tuner
+    wait_for(lambda: app.final, 60, "the full run")
+    open_tab(page, "Plots")
+    type_number(_time_input(page, app), 3.5)
+    wait_for(lambda: app.playback.t == pytest.approx(3.5), what="the seek")
+    assert not app.playback.playing
+    wait_for(lambda: "t = 3.50 s" in page.locator("body").inner_text(), what="the time readout")
+    wait_for(lambda: "| time | 3.50 s |" in app.panels.metrics_md.content, what="metrics at 3.5 s")
+    wait_for(lambda: len(app.panels.plots.act.data[0]) and app.panels.plots.act.data[0][-1] == pytest.approx(3.5, abs=0.011),
+             what="the plots to end at 3.5 s")
+    i = int(np.searchsorted(app.rollout.time, 3.5))
+    dist = app.rollout.com[i, 0] - app.rollout.com[0, 0]
+    assert f"| distance (COM) | {dist:.2f} m |" in app.panels.metrics_md.content
+    page.get_by_role("button", name="Back", exact=True).click()
+    wait_for(lambda: app.playback.t == pytest.approx(3.49), what="one sample back")
+    page.get_by_role("button", name="Step", exact=True).click()
+    wait_for(lambda: app.playback.t == pytest.approx(3.5), what="one sample forward")
+    open_tab(page, "Plots")
+    time.sleep(1.0)
+    docs_shot(page, "timeline_scrubbed")
+    # a time not simulated yet is refused with a one-line reason, the clock stays
+    app.notes.clear()
+    assert not app.handle_input(None, app.seek, 1e9)
+    assert app.playback.t == pytest.approx(3.5)
+    # a run that does not fall: jumping to the fall is refused
+    if app.rollout.status == "done":
+        page.get_by_role("button", name="Jump to the fall").click()
+        wait_for(lambda: any("does not fall" in b for _, _, b in app.notes), what="the refusal")
+    open_tab(page, "Tune")
+
+
+def test_push_from_the_page(page, tuner, fresh):
+    """A push set in the page re-simulates the run; the summary says whether it recovers."""
+    server, app = tuner
+    wait_for(lambda: app.final, 60, "the full run")
+    open_tab(page, "Push")
+    type_number(page.get_by_label("Force (N)"), 400)
+    type_number(page.get_by_label("Start (s)"), 1.5)
+    wait_for(lambda: app.push_form["force"] == 400.0 and app.push_form["start"] == 1.5, what="the push form")
+    gen0 = app.state.generation
+    page.get_by_role("button", name="Push at the start time").click()
+    wait_for(lambda: app.state.push is not None and app.state.generation > gen0, what="the push applied")
+    assert app.state.push.force == 400.0 and app.state.push.body == "torso"
+    wait_for(lambda: app.final and app.full is not None and app.full.push_result is not None, 120, "the pushed run")
+    assert app.full.push_result["fell"] and app.full.push_result["t_fall"] > 1.5
+    wait_for(lambda: "Falls at t =" in page.locator("body").inner_text(), what="the push result on the page")
+    assert "400 N on the torso at 0 deg, t = 1.5 to 1.7 s" in page.locator("body").inner_text()
+    # jump to the fall: the pose there, the message of the fall
+    page.get_by_role("button", name="Jump to the fall").click()
+    wait_for(lambda: app.playback.t == pytest.approx(app.rollout.t_sim), what="the jump to the fall")
+    assert f"t = {app.rollout.t_sim:.2f} s" in page.locator("body").inner_text()  # the summary's fall time
+    wait_for(lambda: "Fell at t =" in page.locator("body").inner_text(), what="the fall message")
+    time.sleep(1.0)
+    docs_shot(page, "push_fell")
+    # a small push: the gait goes on, and the page says after how many strides it is back
+    type_number(page.get_by_label("Force (N)"), 20)
+    type_number(page.get_by_label("Direction (deg)"), 180)
+    type_number(page.get_by_label("Duration (s)"), 0.1)
+    wait_for(lambda: app.push_form["force"] == 20.0 and app.push_form["duration"] == 0.1, what="the form")
+    page.get_by_role("button", name="Push at the start time").click()
+    wait_for(lambda: app.state.push is not None and app.state.push.force == 20.0, what="the small push")
+    wait_for(lambda: app.final and app.full is not None and app.full.push_result is not None, 120, "the pushed run")
+    res = app.full.push_result
+    if res["fell"]:  # walk_fwd is fragile: 15 N for 0.1 s on the torso already makes it fall 26 s later
+        want = f"Falls at t = {res['t_fall']:.2f} s, {res['after_push_s']:.2f} s after the push started."
+    else:
+        want = "Recovers" if res["recovery_strides"] is not None else "Survives the push"
+    wait_for(lambda: want in page.locator("body").inner_text(), what="the push result text")
+    docs_shot(page, "push_small")
+    page.get_by_role("button", name="Remove the push").click()
+    wait_for(lambda: app.state.push is None, what="the push removed")
+    open_tab(page, "Tune")

@@ -58,6 +58,8 @@ class Panels:
             self.follow = gui.add_checkbox("Follow pelvis", initial_value=True)
             self.show_muscles = gui.add_checkbox("Muscles", initial_value=True)
             self.show_grf = gui.add_checkbox("GRF arrows", initial_value=True)
+            self.camera = gui.add_button_group("Camera", ("Side", "Front", "Back", "Oblique"))
+            self.shot_btn = gui.add_button("Screenshot of the 3D view (PNG)", icon=viser.Icon.CAMERA)
         with gui.add_folder("Metrics", expand_by_default=True):
             self.metrics_md = gui.add_markdown("")
 
@@ -69,6 +71,10 @@ class Panels:
         self._guard(self.follow, app.set_follow, lambda: app.view("follow"))
         self._guard(self.show_muscles, lambda v: app.set_overlay("muscles", v), lambda: app.view("muscles"))
         self._guard(self.show_grf, lambda v: app.set_overlay("grf", v), lambda: app.view("grf"))
+        app.guard.allow(self.camera)
+        self.camera.on_click(lambda e: e.client is not None and app.handle_input(
+            e.client, lambda v: app.set_camera(e.client, v), self.camera.value, locked=False))
+        self._button(self.shot_btn, lambda c: app.screenshot(c), locked=False)
 
         tabs = gui.add_tab_group()
         with tabs.add_tab("Tune", icon=viser.Icon.ADJUSTMENTS):

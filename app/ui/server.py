@@ -39,6 +39,12 @@ from .tuner_state import OptimizeForm, TunerState
 from .validation import InputError, check_choice, check_number, short_repr
 
 FPS = 40  # render loop rate (frames sent per second while playing)
+CAMERAS = {  # view -> (camera position, look-at point), m
+    "Side": ((0.4, -2.9, 1.15), (0.0, 0.0, 0.85)),
+    "Front": ((2.9, 0.0, 1.1), (0.0, 0.0, 0.85)),
+    "Back": ((-2.9, 0.0, 1.1), (0.0, 0.0, 0.85)),
+    "Oblique": ((1.8, -2.3, 1.6), (0.0, 0.0, 0.8)),
+}
 MAX_IMPORTED = 20  # imported presets kept in memory (the dropdown's session entries)
 
 
@@ -318,7 +324,7 @@ class TunerApp:
         a = check_choice(action, TRANSPORT, "playback action")
         pb = self.playback
         if a == "Play":
-            if self.final and self.rollout is not None and pb.t >= self.rollout.time[-1] - 1e-9:
+            if self.final and self.rollout is not None and pb.t >= self._recorded_end() - 1e-9:
                 pb.t = 0.0  # replay a run that has ended
             pb.play()
         elif a == "Pause":
@@ -332,8 +338,12 @@ class TunerApp:
         self.events.emit("status", pb.message)
 
     def _recorded_end(self) -> float:
+        """Where playback may go: the last sample, or for an ended run its end time t_sim (a fall
+        between two 10 ms samples: the clock shows the summary's fall time, the pose the last sample)."""
         ro = self.rollout
-        return float(ro.time[-1]) if ro is not None and len(ro.time) else 0.0
+        if ro is None or not len(ro.time):
+            return 0.0
+        return max(float(ro.time[-1]), float(ro.t_sim)) if self.final else float(ro.time[-1])
 
     @_locked
     def seek(self, t: Any) -> float:
@@ -352,7 +362,8 @@ class TunerApp:
         ro = self.rollout
         if ro is None or not self.final or ro.status not in ("fell", "diverged"):
             raise InputError("this run does not fall" if self.final else "the run is still simulating")
-        self.playback.seek(float(ro.time[-1]), float(ro.time[-1]))
+        end = self._recorded_end()
+        self.playback.seek(end, end)
         self.events.emit("status", end_text(ro.status, float(ro.t_sim)))
         return self.playback.t
 
@@ -491,7 +502,7 @@ class TunerApp:
             try:
                 with self.lock:
                     ro = self.rollout
-                    avail = float(ro.time[-1]) if ro is not None and len(ro.time) else None
+                    avail = self._recorded_end() if ro is not None and len(ro.time) else None
                     status = ro.status if ro is not None else "running"
                     # the run's own end time (the summary's), not the last 10 ms sample before it
                     t_end = float(ro.t_sim) if ro is not None else 0.0
@@ -554,11 +565,33 @@ class TunerApp:
     def _on_connect(self, client: viser.ClientHandle) -> None:
         """A new tab: a side view of the model (the scene itself is shared)."""
         try:
-            client.camera.position = (0.4, -2.9, 1.15)
-            client.camera.look_at = (0.0, 0.0, 0.85)
-            client.camera.up_direction = (0.0, 0.0, 1.0)
+            self.set_camera(client, "Side")
         except Exception:  # noqa: BLE001
             pass
+
+    def set_camera(self, client, view: Any) -> None:
+        """Put one tab's camera at a preset view of the model (the pelvis is at x = 0 when following)."""
+        v = check_choice(view, tuple(CAMERAS), "camera view")
+        pos, look = CAMERAS[v]
+        with client.atomic():
+            client.camera.position = pos
+            client.camera.look_at = look
+            client.camera.up_direction = (0.0, 0.0, 1.0)
+
+    def screenshot(self, client) -> None:
+        """The tab's 3D view at the tab's size as a PNG download (rendered by the browser; sent as
+        JPEG, which stays under the websocket's message limit)."""
+        import io
+
+        import matplotlib.image
+
+        h = int(client.camera.image_height or 900)
+        w = int(client.camera.image_width or 1400)
+        img = client.get_render(height=min(h, 2160), width=min(w, 3840), transport_format="jpeg", timeout=30.0)
+        buf = io.BytesIO()
+        matplotlib.image.imsave(buf, np.asarray(img), format="png")
+        client.send_file_download(f"{self.state.name}_t{self.playback.t:.2f}s.png", buf.getvalue(),
+                                  save_immediately=True)
 
     # --- optimisation ---------------------------------------------------------------------------
     def set_opt_field(self, k: str, v: Any) -> None:
