@@ -617,3 +617,43 @@ def test_push_from_the_page(page, tuner, fresh):
     page.get_by_role("button", name="Remove the push").click()
     wait_for(lambda: app.state.push is None, what="the push removed")
     open_tab(page, "Tune")
+
+
+def test_plot_any_channel(page, tuner, fresh):
+    """Pick a signal and a muscle/joint in the page: the chart shows the record's values (both legs,
+    told apart by colour and dash), over the chosen window, at a readable size in a 1400x900 page."""
+    from reflexcore.names import MUSCLES
+
+    server, app = tuner
+    wait_for(lambda: app.final, 60, "the full run")
+    open_tab(page, "Plots")
+    type_number(page.get_by_label("Window (s)"), 3)
+    wait_for(lambda: app.panels.plots.window_s == 3.0, what="the window")
+    page.get_by_label("Signal").first.click()
+    page.get_by_role("option", name="force", exact=True).click()
+    wait_for(lambda: app.panels.plots.channel[0][0] == "force", what="the signal")
+    page.get_by_label("Which").first.click()
+    page.get_by_role("option", name="GAS", exact=True).click()
+    wait_for(lambda: app.panels.plots.channel[0] == ["force", "GAS"], what="the muscle")
+    app.seek(6.0)
+    plot = app.panels.plots.channel_plots[0]
+    wait_for(lambda: len(plot.data[0]) and plot.data[0][-1] == pytest.approx(6.0, abs=0.011), what="the chart at 6 s")
+    t, right, left = plot.data
+    assert t[0] == pytest.approx(3.0, abs=0.011)
+    i = np.searchsorted(app.rollout.time, t)
+    assert np.allclose(right, app.rollout.force[i, MUSCLES.index("gastroc_r")])
+    assert np.allclose(left, app.rollout.force[i, MUSCLES.index("gastroc_l")])
+    assert [s["stroke"] for s in plot.series[1:]] == ["#1f77b4", "#e6550d"]
+    assert "force · GAS (F/F_max)" == plot.title
+    # readable: each chart at least 340 x 250 px in a 1400 x 900 page
+    sizes = page.evaluate("""() => [...document.querySelectorAll('.uplot canvas')].map(c => {
+        const r = c.getBoundingClientRect(); return [r.width, r.height]; }).filter(s => s[0] > 0)""")
+    assert sizes and all(w >= 340 and h >= 250 for w, h in sizes), sizes
+    page.locator(".uplot").nth(0).scroll_into_view_if_needed()
+    page.mouse.wheel(0, 0)
+    page.evaluate("() => document.querySelectorAll('.uplot')[0].scrollIntoView({block: 'start'})")
+    time.sleep(1.0)
+    docs_shot(page, "plots_any_channel")
+    app.panels.plots.set_channel(0, "signal", "activation")
+    app.panels.plots.set_channel(0, "which", "SOL")
+    open_tab(page, "Tune")

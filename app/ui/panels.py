@@ -84,6 +84,12 @@ class Panels:
         with tabs.add_tab("Plots", icon=viser.Icon.CHART_LINE):
             from .plots import LivePlots
             self.plots = LivePlots(server)
+            self._guard(self.plots.window, self.plots.set_window, lambda: self.plots.window_s)
+            for k, (sd, wd) in enumerate(self.plots.channel_dd):
+                self._guard(sd, (lambda v, k=k: self.plots.set_channel(k, "signal", v)),
+                            (lambda k=k: self.plots.channel[k][0]))
+                self._guard(wd, (lambda v, k=k: self.plots.set_channel(k, "which", v)),
+                            (lambda k=k: self.plots.channel[k][1]))
             self._guard(self.plots.leg_dd, self.plots.set_leg, lambda: self.plots.leg)
             for key, cb in self.plots.checks.items():
                 self._guard(cb, (lambda v, k=key: self.plots.set_shown(k, v)), (lambda k=key: self.plots.shown[k]))
