@@ -422,7 +422,7 @@ def test_optimisation_runs_and_loads_best(page, tuner, fresh, screenshots_dir):
     open_tab(page, "Optimise")
     type_number(page.get_by_label("Generations"), 2)
     type_number(page.get_by_label("Population"), 4)
-    type_number(page.get_by_label("Duration (s)"), 0.5)
+    type_number(page.get_by_label("Duration (s)", exact=True), 0.5)
     wait_for(lambda: (app.opt_form.generations, app.opt_form.popsize, app.opt_form.duration) == (2, 4, 0.5),
              what="the optimisation form")
     page.get_by_role("button", name="Start / resume").click()
@@ -602,7 +602,7 @@ def test_push_from_the_page(page, tuner, fresh):
     # a small push: the gait goes on, and the page says after how many strides it is back
     type_number(page.get_by_label("Force (N)"), 20)
     type_number(page.get_by_label("Direction (deg)"), 180)
-    type_number(page.get_by_label("Duration (s)"), 0.1)
+    type_number(page.get_by_label("Push duration (s)"), 0.1)
     wait_for(lambda: app.push_form["force"] == 20.0 and app.push_form["duration"] == 0.1, what="the form")
     page.get_by_role("button", name="Push at the start time").click()
     wait_for(lambda: app.state.push is not None and app.state.push.force == 20.0, what="the small push")
@@ -657,3 +657,39 @@ def test_plot_any_channel(page, tuner, fresh):
     app.panels.plots.set_channel(0, "signal", "activation")
     app.panels.plots.set_channel(0, "which", "SOL")
     open_tab(page, "Tune")
+
+
+def test_changes_undo_redo_and_objective_in_the_page(page, tuner, fresh):
+    server, app = tuner
+    open_tab(page, "Tune")
+    expand(page, "GLU · gluteus")
+    type_number(slider_input(page, app, "c.GLU"), 0.33)
+    wait_for(lambda: app.state.value("c.GLU") == 0.33, what="the edit")
+    expand(page, "Changes from the preset")
+    wait_for(lambda: "| c.GLU |" in app.panels.changes_md.content, what="the change listed")
+    wait_for(lambda: "c.GLU" in page.locator("body").inner_text() and "0.33" in page.locator("body").inner_text(),
+             what="the change list on the page")
+    # objective: t_max 12 s, and the Optimise tab warns that its 10 s duration is shorter
+    expand(page, "Objective")
+    type_number(page.get_by_label("t_max (s)"), 12)
+    wait_for(lambda: app.state.objective.t_max == 12.0, what="the objective edit")
+    wait_for(lambda: app.final and app.full is not None and app.full.horizon == 12.0, 60, "the 12 s run")
+    assert "objective.t_max" in app.panels.changes_md.content
+    docs_shot(page, "changes_and_objective")
+    open_tab(page, "Optimise")
+    type_number(page.get_by_label("Duration (s)", exact=True), 5)
+    wait_for(lambda: "shorter than the objective's t_max (12 s)" in page.locator("body").inner_text(), what="warning")
+    type_number(page.get_by_label("Duration (s)", exact=True), 10)
+    open_tab(page, "Tune")
+    page.get_by_role("button", name="Undo", exact=True).click()
+    wait_for(lambda: app.state.objective.t_max == 30.0, what="undo of t_max")
+    page.get_by_role("button", name="Undo", exact=True).click()
+    wait_for(lambda: app.state.value("c.GLU") != 0.33 and not app.state.dirty, what="undo of c.GLU")
+    wait_for(lambda: float(slider_thumb(page, app, "c.GLU").get_attribute("aria-valuenow")) == app.state.value("c.GLU"),
+             what="the slider to follow the undo")
+    page.get_by_role("button", name="Redo", exact=True).click()
+    wait_for(lambda: app.state.value("c.GLU") == 0.33, what="redo")
+    expand(page, "Objective")
+    expand(page, "Changes from the preset")
+    expand(page, "GLU · gluteus")
+    app.reset_all()

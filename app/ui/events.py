@@ -8,6 +8,7 @@ from typing import Any, Callable
 TOPICS = (
     "settings",  # () the settings changed wholesale (preset load, reset, best loaded): copy them to widgets
     "dirty",     # (text) whether the settings still equal the loaded preset
+    "changes",   # (markdown table, (undo steps, redo steps)) what differs from the preset
     "summary",   # (markdown) the run summary
     "status",    # (text) playback status line ('' clears it)
     "clock",     # (time markdown, metrics markdown) ten times a second

@@ -79,6 +79,7 @@ class Panels:
         tabs = gui.add_tab_group()
         with tabs.add_tab("Tune", icon=viser.Icon.ADJUSTMENTS):
             self._build_presets()
+            self._build_objective()
             self._build_init()
             self._build_params()
         with tabs.add_tab("Plots", icon=viser.Icon.CHART_LINE):
@@ -109,6 +110,13 @@ class Panels:
             return set_content
         events.subscribe("settings", self.sync)
         events.subscribe("dirty", content(self.dirty_md))
+
+        def changes(table: str, depth: tuple[int, int]) -> None:
+            with self.server.atomic():
+                self.changes_md.content = table or "*none*"
+                self.undo_btn.disabled = depth[0] == 0
+                self.redo_btn.disabled = depth[1] == 0
+        events.subscribe("changes", changes)
         events.subscribe("summary", content(self.summary))
         events.subscribe("status", content(self.status_md))
         events.subscribe("rerun", content(self.rerun_md))
@@ -171,6 +179,10 @@ class Panels:
             self.keep_btn = gui.add_button("Keep editing", visible=False)
             self._pending_preset: str | None = None
             self.reset_all_btn = gui.add_button("Reset all to preset", icon=viser.Icon.RESTORE)
+            self.undo_btn = gui.add_button("Undo", icon=viser.Icon.ARROW_BACK_UP, disabled=True)
+            self.redo_btn = gui.add_button("Redo", icon=viser.Icon.ARROW_FORWARD_UP, disabled=True)
+            with gui.add_folder("Changes from the preset", expand_by_default=False):
+                self.changes_md = gui.add_markdown("*none*")
             self.export_name = gui.add_text("Export name", initial_value=app.name())
             self.export_btn = gui.add_button("Export preset (.toml)", icon=viser.Icon.DOWNLOAD)
             self.import_btn = gui.add_upload_button("Import preset (.toml)", icon=viser.Icon.UPLOAD,
@@ -180,6 +192,8 @@ class Panels:
         self._button(self.confirm_btn, lambda c: self._confirm_preset(True))
         self._button(self.keep_btn, lambda c: self._confirm_preset(False))
         self._button(self.reset_all_btn, lambda c: app.reset_all())
+        self._button(self.undo_btn, lambda c: app.undo())
+        self._button(self.redo_btn, lambda c: app.redo())
         self._button(self.export_btn, lambda c: app.export_preset(c, self.export_name.value))
         app.guard.allow(self.export_name)
         app.guard.allow_upload(self.import_btn)
@@ -216,6 +230,33 @@ class Panels:
                 self.confirm_md.content = (f"**Unsaved changes** ({self.app.dirty_text().split('(')[-1].rstrip(')')})"
                                            f" would be lost by loading **{name}**.")
                 self.confirm_btn.label = f"Discard changes and load {name}"
+
+    # -- objective --
+    def _build_objective(self) -> None:
+        gui, app = self.server.gui, self.app
+        o = app.objective()
+        with gui.add_folder("Objective", expand_by_default=False):
+            gui.add_markdown("J = w_vel J_vel + w_act J_act over t_max (validated as a preset file's [objective]).")
+            self.obj = {
+                "sv": gui.add_dropdown("sv", ("-1", "0", "1"), initial_value=str(o.sv),
+                                       hint="-1 maximise backward speed, 0 reach v_tgt, +1 maximise forward speed"),
+                "v_tgt": gui.add_number("v_tgt (m/s)", float(o.v_tgt if o.v_tgt is not None else 1.2), min=-10.0,
+                                        max=10.0, step=0.01, disabled=o.sv != 0, hint="target speed (sv = 0 only)"),
+                "w_vel": gui.add_number("w_vel", float(o.w_vel), min=0.0, max=1e9, step=1.0),
+                "w_act": gui.add_number("w_act", float(o.w_act), min=0.0, max=1e9, step=1.0),
+                "t_max": gui.add_number("t_max (s)", float(o.t_max), min=0.1, max=600.0, step=0.1,
+                                        hint="simulated seconds of a run (and of the effort window)"),
+            }
+        for k, h in self.obj.items():
+            self._guard(h, (lambda v, k=k: app.set_objective(k, v)), (lambda k=k: self._objective_value(k)))
+
+    def _objective_value(self, k: str):
+        o = self.app.objective()
+        if k == "sv":
+            return str(o.sv)
+        if k == "v_tgt":
+            return float(o.v_tgt) if o.v_tgt is not None else self.obj["v_tgt"].value
+        return float(getattr(o, k))
 
     # -- initial state --
     def _build_init(self) -> None:
@@ -274,7 +315,7 @@ class Panels:
             "force": gui.add_number("Force (N)", float(f["force"]), min=0.0, max=FORCE_MAX, step=1.0),
             "direction": gui.add_number("Direction (deg)", float(f["direction"]), min=-180.0, max=180.0, step=1.0),
             "start": gui.add_number("Start (s)", float(f["start"]), min=0.0, max=600.0, step=0.01),
-            "duration": gui.add_number("Duration (s)", float(f["duration"]), min=DURATION_RANGE[0],
+            "duration": gui.add_number("Push duration (s)", float(f["duration"]), min=DURATION_RANGE[0],
                                        max=DURATION_RANGE[1], step=0.01),
         }
         for k, h in self.push.items():
@@ -309,6 +350,7 @@ class Panels:
                  "otherwise starts a new run from the current sliders")
         self.opt_stop = gui.add_button("Stop", icon=viser.Icon.PLAYER_STOP, color="red")
         self.opt_load = gui.add_button("Load best into sliders", icon=viser.Icon.ARROW_BAR_TO_DOWN)
+        self.opt_warn_md = gui.add_markdown("")
         self.opt_progress = gui.add_progress_bar(0.0, animated=False)
         self.opt_md = gui.add_markdown("*not started*")
         self.opt_plot = gui.add_uplot((np.zeros(0), np.zeros(0), np.zeros(0)), (
@@ -348,6 +390,10 @@ class Panels:
                 self.preset_dd.value = app.preset_key
             self.export_name.value = app.name()
             self.time_slider.max = float(app.t_max())
+            for k, h in self.obj.items():
+                h.value = self._objective_value(k)
+            self.obj["v_tgt"].disabled = app.objective().sv != 0
+            self.opt_warn_md.content = app.opt_warning()
         self.dirty_md.content = app.dirty_text()
 
     def reconcile(self, settle_s: float = 2.0) -> int:

@@ -239,6 +239,7 @@ class TunerApp:
             self.playback.restart()
             self.events.emit("status", "")  # a message about the old run ("Fell at ...") goes with it
             self.events.emit("dirty", self.state.dirty_text())
+            self.events.emit("changes", self.state.changes_markdown(), self.undo_depth())
             self.events.emit("summary", "*simulating…*")
             self.runner.request(self.state.snapshot())
 
@@ -274,6 +275,41 @@ class TunerApp:
         self.state.reset_all()
         self.events.emit("settings")
         self._restart()
+
+    @_locked
+    def undo(self) -> None:
+        self.state.undo()
+        self.events.emit("settings")
+        self._restart()
+
+    @_locked
+    def redo(self) -> None:
+        self.state.redo()
+        self.events.emit("settings")
+        self._restart()
+
+    @_locked
+    def set_objective(self, field_name: str, value: Any) -> None:
+        if self.state.set_objective(field_name, value):
+            self.events.emit("settings")
+            self._restart()
+
+    def objective(self):
+        return self.state.objective
+
+    def changes_markdown(self) -> str:
+        return self.state.changes_markdown()
+
+    def undo_depth(self) -> tuple[int, int]:
+        return len(self.state.undo_stack), len(self.state.redo_stack)
+
+    def opt_warning(self) -> str:
+        """A warning when an optimisation would score a shorter run than the objective's t_max."""
+        d, t = self.opt_form.duration, self.state.objective.t_max
+        if d < t:
+            return (f"⚠ Duration {d:g} s is shorter than the objective's t_max ({t:g} s): a short search "
+                    "rewards gaits that fall just after the window.")
+        return ""
 
     def preset_names(self) -> list[str]:
         return self.library.names()
@@ -596,6 +632,7 @@ class TunerApp:
     # --- optimisation ---------------------------------------------------------------------------
     def set_opt_field(self, k: str, v: Any) -> None:
         self.opt_form.set(k, v)
+        self.events.emit("settings")
 
     def opt_start(self) -> None:
         ckpt = self.optimizer.start(self.state.current_preset(), self.opt_form)

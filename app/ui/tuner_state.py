@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -15,7 +16,7 @@ import numpy as np
 
 from reflexcore import pathway
 from reflexcore.names import COORDS, TRANSLATIONAL
-from reflexcore.pathway import PARAM_INDEX, PARAM_NAMES, PARAMS, TARGETS
+from reflexcore.pathway import PARAM_INDEX, PARAM_NAMES, PARAMS, TARGETS, fmt_number
 from reflexcore.preset import Objective, Preset, PresetError, dumps_preset, loads_preset
 
 from .push import Push
@@ -100,9 +101,10 @@ class Diff:
     params: list[str] = field(default_factory=list)
     positions: list[str] = field(default_factory=list)
     velocities: list[str] = field(default_factory=list)
+    objective: list[str] = field(default_factory=list)
 
     def __bool__(self) -> bool:
-        return bool(self.params or self.positions or self.velocities)
+        return bool(self.params or self.positions or self.velocities or self.objective)
 
     def text(self) -> str:
         parts = []
@@ -111,7 +113,22 @@ class Diff:
         if self.positions or self.velocities:
             parts.append(f"{len(self.positions) + len(self.velocities)} initial value"
                          f"{'s' if len(self.positions) + len(self.velocities) != 1 else ''}")
+        if self.objective:
+            parts.append(f"objective ({', '.join(self.objective)})")
         return ", ".join(parts)
+
+
+@dataclass(frozen=True)
+class Settings:
+    """What undo and redo restore."""
+    params: np.ndarray
+    positions: dict
+    velocities: dict
+    objective: Objective
+
+
+COALESCE_S = 1.0  # s: edits of one field closer than this are one undo step
+MAX_UNDO = 200
 
 
 class TunerState:
@@ -123,6 +140,7 @@ class TunerState:
 
     def __init__(self, preset: Preset):
         self.generation = 0
+        self.v_tgt_memory = 1.2  # m/s: v_tgt offered when sv is set to 0
         self._load(preset)
 
     # -- loading / export --
@@ -134,6 +152,9 @@ class TunerState:
         self.velocities = dict(preset.init_velocities)
         self.objective = preset.objective
         self.push: Push | None = None
+        self.undo_stack: list[Settings] = []
+        self.redo_stack: list[Settings] = []
+        self._last_edit: tuple[str, float] | None = None
         self.generation += 1
 
     def load(self, preset: Preset) -> None:
@@ -173,13 +194,22 @@ class TunerState:
     def current_preset(self, name: str | None = None, description: str | None = None) -> Preset:
         """The current settings as a Preset (validated by Preset itself)."""
         meta = dict(self.preset.meta)
-        if self.diff():
+        d = self.diff()
+        new_name = name or self.name
+        if d:
+            # provenance: what was changed, and a description that no longer claims the source's results
             meta["tuned_from"] = self.preset.name
+            meta["changed"] = d.params + [f"initial.{c}" for c in d.positions] + \
+                [f"initial_velocity.{c}" for c in d.velocities] + [f"objective.{k}" for k in d.objective]
+            if description is None:
+                description = f"{new_name}: tuned in the browser from {self.preset.name} ({d.text()} changed)"
         try:
-            return Preset(name=name or self.name,
-                          description=self.preset.description if description is None else description,
-                          params=self.params.copy(), init_positions=dict(self.positions),
-                          init_velocities=dict(self.velocities), objective=self.objective, meta=meta)
+            # replace: fields of the preset this page does not edit (e.g. its physics) are kept
+            return dataclasses.replace(
+                self.preset, name=new_name,
+                description=self.preset.description if description is None else description,
+                params=self.params.copy(), init_positions=dict(self.positions),
+                init_velocities=dict(self.velocities), objective=self.objective, meta=meta)
         except PresetError as e:
             raise InputError(str(e)) from None
 
@@ -187,13 +217,82 @@ class TunerState:
         """TOML text of the current settings (loads back to the same values exactly)."""
         return dumps_preset(self.current_preset(name))
 
+    # -- undo / redo --
+    def _settings(self) -> Settings:
+        return Settings(self.params.copy(), dict(self.positions), dict(self.velocities), self.objective)
+
+    def _remember(self, what: str) -> None:
+        """Keep the settings before an edit for undo; edits of one field in a row (a slider drag)
+        within COALESCE_S share one undo step."""
+        now = time.monotonic()
+        last, self._last_edit = self._last_edit, (what, now)
+        if last is not None and last[0] == what and now - last[1] < COALESCE_S and self.undo_stack:
+            return
+        self.undo_stack.append(self._settings())
+        del self.undo_stack[:-MAX_UNDO]
+        self.redo_stack.clear()
+
+    def _restore(self, st: Settings) -> None:
+        self.params = st.params.copy()
+        self.positions = dict(st.positions)
+        self.velocities = dict(st.velocities)
+        self.objective = st.objective
+        self._last_edit = None
+        self.generation += 1
+
+    def undo(self) -> None:
+        """Back to the settings before the last edit; InputError if there is none."""
+        if not self.undo_stack:
+            raise InputError("nothing to undo")
+        self.redo_stack.append(self._settings())
+        self._restore(self.undo_stack.pop())
+
+    def redo(self) -> None:
+        if not self.redo_stack:
+            raise InputError("nothing to redo")
+        self.undo_stack.append(self._settings())
+        self._restore(self.redo_stack.pop())
+
     # -- edits --
+    def set_objective(self, field_name: Any, value: Any) -> bool:
+        """Validate and set one field of the objective (w_vel, w_act, sv, v_tgt, t_max), checked as a
+        preset file's [objective]; sv = +-1 drops v_tgt, sv = 0 needs one. True if it changed."""
+        fields = ("w_vel", "w_act", "sv", "v_tgt", "t_max")
+        f = check_choice(field_name, fields, "objective field")
+        o = self.objective
+        if f == "sv":
+            sv = check_int(int(check_choice(value, ("-1", "0", "1"), "objective.sv"))
+                           if isinstance(value, str) else value, -1, 1, "objective.sv")
+            new = dict(sv=sv, v_tgt=(o.v_tgt if o.v_tgt is not None else self.v_tgt_memory) if sv == 0 else None)
+        elif f == "v_tgt":
+            v = check_number(value, -10.0, 10.0, "objective.v_tgt", "m/s")
+            if o.sv != 0:
+                raise InputError(f"objective.v_tgt applies only with sv = 0 (now sv = {o.sv})")
+            new = dict(v_tgt=v)
+        elif f == "t_max":
+            new = dict(t_max=check_number(value, 0.0, 600.0, "objective.t_max", "s", lo_open=True))
+        else:
+            new = {f: check_number(value, 0.0, 1e9, f"objective.{f}")}
+        try:
+            obj = dataclasses.replace(o, **new)
+        except PresetError as e:
+            raise InputError(str(e)) from None
+        if obj == o:
+            return False
+        if obj.v_tgt is not None:
+            self.v_tgt_memory = obj.v_tgt
+        self._remember(f"objective.{f}")
+        self.objective = obj
+        self.generation += 1
+        return True
+
     def set_param(self, name: Any, value: Any) -> bool:
         """Validate and set one reflex parameter; True if it changed (the simulation restarts)."""
         v = check_param(name, value)
         i = PARAM_INDEX[name]
         if self.params[i] == v:
             return False
+        self._remember(name)
         self.params[i] = v
         self.generation += 1
         return True
@@ -204,6 +303,7 @@ class TunerState:
             a = pathway.validate_vector(x)
         except (pathway.ParameterError, ValueError, TypeError) as e:
             raise InputError(str(e)) from None
+        self._remember("params")
         self.params = np.array(a, float)
         self.generation += 1
 
@@ -212,6 +312,7 @@ class TunerState:
         v = check_position(coord, value)
         if self.positions[coord] == v:
             return False
+        self._remember(f"position.{coord}")
         self.positions[coord] = v
         self.generation += 1
         return True
@@ -221,6 +322,7 @@ class TunerState:
         v = check_velocity(coord, value)
         if self.velocities[coord] == v:
             return False
+        self._remember(f"velocity.{coord}")
         self.velocities[coord] = v
         self.generation += 1
         return True
@@ -230,6 +332,7 @@ class TunerState:
         returns their names."""
         t = check_choice(target, TARGETS, "muscle")
         names = target_params(t)
+        self._remember(f"reset.{t}")
         for n in names:
             i = PARAM_INDEX[n]
             self.params[i] = self.preset.params[i]
@@ -237,8 +340,11 @@ class TunerState:
         return names
 
     def reset_all(self) -> None:
-        """Back to the loaded preset: parameters, initial state and objective."""
+        """Back to the loaded preset: parameters, initial state and objective (undoable)."""
+        self._remember("reset")
+        undo = self.undo_stack
         self._load(self.preset)
+        self.undo_stack = undo
 
     def set_push(self, push: Push | None) -> None:
         """Apply `push` to the run (None: no push); the simulation restarts."""
@@ -256,11 +362,28 @@ class TunerState:
             params=[n for n, a, b in zip(PARAM_NAMES, self.params, p.params) if a != b],
             positions=[c for c in COORDS if self.positions[c] != p.init_positions[c]],
             velocities=[c for c in COORDS if self.velocities[c] != p.init_velocities[c]],
+            objective=sorted(k for k in set(self.objective.to_dict()) | set(p.objective.to_dict())
+                             if self.objective.to_dict().get(k) != p.objective.to_dict().get(k)),
         )
 
     @property
     def dirty(self) -> bool:
         return bool(self.diff())
+
+    def changes_markdown(self) -> str:
+        """The settings that differ from the preset, with both values (a table)."""
+        d = self.diff()
+        if not d:
+            return ""
+        p = self.preset
+        rows = [(n, fmt_number(float(p.params[PARAM_INDEX[n]])), fmt_number(self.value(n))) for n in d.params]
+        rows += [(f"initial {c}", fmt_number(p.init_positions[c]), fmt_number(self.positions[c])) for c in d.positions]
+        rows += [(f"initial velocity {c}", fmt_number(p.init_velocities[c]), fmt_number(self.velocities[c]))
+                 for c in d.velocities]
+        po, so = p.objective.to_dict(), self.objective.to_dict()
+        rows += [(f"objective.{k}", fmt_number(po[k]) if k in po else "–", fmt_number(so[k]) if k in so else "–")
+                 for k in d.objective]
+        return "| changed | preset | now |\n|---|---|---|\n" + "\n".join(f"| {a} | {b} | {c} |" for a, b, c in rows)
 
     def dirty_text(self) -> str:
         """Marker text: whether the settings still equal the loaded preset."""
