@@ -1,18 +1,25 @@
 """Score parameter vectors with the paper's objective: one batch of simulations per call."""
 from __future__ import annotations
 
-import dataclasses
+import contextlib
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Iterator
 
 import numpy as np
 
 from . import kernel
+from .names import COORDS
 from .objective import cost_terms, effort_window
-from .preset import Objective, Preset
+from .physics import LEGACY, Physics
+from .preset import Preset, objective_for
 from .simulator import DEFAULT_TIMESTEP, BatchResult, BatchSimulator, default_threads
 
-_SIMS: dict[tuple, BatchSimulator] = {}
+# Idle simulators by (n, timestep, physics): a simulator is checked out by one thread at a time, so two
+# evaluate_batch calls running at once in one process (two chunks on a Dask worker) never share one.
+_SIMS: dict[tuple, list[BatchSimulator]] = {}
+_SIMS_LOCK = threading.Lock()
 
 
 @dataclass
@@ -37,29 +44,33 @@ class Evaluation:
         return self.status == kernel.DIVERGED
 
 
-def objective_for(preset: Preset, duration: float | None) -> Objective:
-    """The preset's objective, with t_max replaced by `duration` (s) when given (quick searches)."""
-    if duration is None:
-        return preset.objective
-    return dataclasses.replace(preset.objective, t_max=float(duration))
+@contextlib.contextmanager
+def simulator(n: int, timestep: float, physics: Physics = LEGACY) -> Iterator[BatchSimulator]:
+    """A single-threaded BatchSimulator of n simulations on `physics`, this thread's alone until the
+    block ends; idle ones are kept for reuse (building one compiles a batch)."""
+    key = (n, float(timestep), physics)
+    with _SIMS_LOCK:
+        idle = _SIMS.setdefault(key, [])
+        sim = idle.pop() if idle else None
+    if sim is None:
+        sim = BatchSimulator(n, timestep=timestep, nthread=1, physics=physics)
+    try:
+        yield sim
+    finally:
+        with _SIMS_LOCK:
+            _SIMS[key].append(sim)
 
 
-def simulator(n: int, timestep: float, shard: int = 0) -> BatchSimulator:
-    """A cached single-threaded BatchSimulator of n simulations for shard `shard` (building one compiles a batch)."""
-    key = (n, float(timestep), shard)
-    if key not in _SIMS:
-        _SIMS[key] = BatchSimulator(n, timestep=timestep, nthread=1)
-    return _SIMS[key]
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+_POOLS_LOCK = threading.Lock()
 
 
 def _pool(n: int) -> ThreadPoolExecutor:
-    global _POOL
-    if _POOL is None or _POOL._max_workers != n:
-        _POOL = ThreadPoolExecutor(max_workers=n, thread_name_prefix="reflexcore-shard")
-    return _POOL
-
-
-_POOL: ThreadPoolExecutor | None = None
+    """The shared pool of n shard threads (one per size, created once)."""
+    with _POOLS_LOCK:
+        if n not in _POOLS:
+            _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="reflexcore-shard")
+        return _POOLS[n]
 
 
 def shards(n: int, k: int) -> list[slice]:
@@ -70,7 +81,7 @@ def shards(n: int, k: int) -> list[slice]:
 
 
 def run_population(P, coords, velocities, *, t_end: float, effort_window, timestep: float, nthread: int,
-                   late_from: float | None = None):
+                   late_from: float | None = None, physics: Physics = LEGACY):
     """Simulate every row of P to the end, one shard per thread (MuJoCo and our kernel release the GIL).
 
     Shards step independently, so no thread waits for another at every step; each simulation is
@@ -80,25 +91,24 @@ def run_population(P, coords, velocities, *, t_end: float, effort_window, timest
     limit cycle and without the start-up transient that the objective's d includes.
     """
     parts = shards(P.shape[0], nthread)
-    C = np.broadcast_to(np.asarray(coords, float), (P.shape[0], 9))
-    V = np.broadcast_to(np.asarray(velocities, float), (P.shape[0], 9))
+    C = np.broadcast_to(np.asarray(coords, float), (P.shape[0], len(COORDS)))
+    V = np.broadcast_to(np.asarray(velocities, float), (P.shape[0], len(COORDS)))
 
-    def one(j_sl):
-        j, sl = j_sl
-        sim = simulator(sl.stop - sl.start, timestep, j)
-        sim.reset(P[sl], C[sl], V[sl], t_end=t_end, effort_window=effort_window, record_dt=None)
-        if late_from is None:
-            return sim.run(), None
-        sim.step(int(round(late_from / sim.dt)))
-        root = sim.lay.root_body
-        x_late = sim.com[:, root, 0].copy()  # a simulation that has ended keeps its last state
-        res = sim.run()
-        return res, sim.com[:, root, 0] - x_late
+    def one(sl):
+        with simulator(sl.stop - sl.start, timestep, physics) as sim:
+            sim.reset(P[sl], C[sl], V[sl], t_end=t_end, effort_window=effort_window, record_dt=None)
+            if late_from is None:
+                return sim.run(), None
+            sim.step(int(round(late_from / sim.dt)))
+            root = sim.lay.root_body
+            x_late = sim.com[:, root, 0].copy()  # a simulation that has ended keeps its last state
+            res = sim.run()
+            return res, sim.com[:, root, 0] - x_late
 
     if len(parts) == 1:
-        results = [one((0, parts[0]))]
+        results = [one(parts[0])]
     else:
-        results = list(_pool(len(parts)).map(one, enumerate(parts)))
+        results = list(_pool(len(parts)).map(one, parts))
     cat = lambda name: np.concatenate([getattr(r, name) for r, _ in results])
     res = BatchResult(cat("status"), cat("t_sim"), cat("distance"), cat("effort"),
                       [m for r, _ in results for m in r.messages])
@@ -120,7 +130,7 @@ def evaluate_batch(params, preset: Preset, *, duration: float | None = None, tim
     res, late = run_population(P, preset.qpos_si() if coords is None else coords,
                                preset.qvel_si() if velocities is None else velocities, t_end=obj.t_max,
                                effort_window=effort_window(obj.t_max), timestep=timestep,
-                               nthread=nthread or default_threads(), late_from=late_from)
+                               nthread=nthread or default_threads(), late_from=late_from, physics=preset.physics)
     j, jv, ja = cost_terms(res.distance, res.t_sim, res.effort, obj)
     return Evaluation(np.atleast_1d(j), np.atleast_1d(jv), np.atleast_1d(ja), res.distance, res.t_sim, res.effort,
                       res.status, late)

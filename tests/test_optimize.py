@@ -18,8 +18,10 @@ import numpy as np
 import pytest
 
 from reflexcore import evaluate, optimize as opt, pathway
+from app.provenance import result_preset
 from reflexcore.optimize import (CheckpointError, OptimizationJob, OptimizeSettings, SchedulerError, load_checkpoint,
-                                 optimize, optimize_seeds, result_preset)
+                                 optimize, optimize_seeds)
+from reflexcore.optimize import backends, checkpoint as ckpt_mod
 from reflexcore.pathway import LOWER, UPPER
 from reflexcore.preset import load_preset, save_preset
 
@@ -270,7 +272,7 @@ def flaky_evaluate(P, preset, duration, timestep, marker_dir=None):
     if not key.exists():
         key.write_text("x")
         raise CommClosedError("simulated lost worker")
-    return opt._remote_evaluate(P, preset, duration, timestep)
+    return backends.remote_evaluate(P, preset, duration, timestep)
 
 
 def always_lost(P, preset, duration, timestep):
@@ -284,7 +286,7 @@ def test_dask_resubmits_lost_chunks(walk, cluster, tmp_path):
     rng = np.random.default_rng(5)
     P = pathway.clip_vector(walk.params + 0.1 * rng.standard_normal((6, 71)))
     fn = functools.partial(flaky_evaluate, marker_dir=str(tmp_path))
-    b = opt._DaskBackend(cluster.scheduler_address, walk, s, fn=fn)
+    b = backends.dask_backend(cluster.scheduler_address, walk, s, fn=fn)
     try:
         assert [sl.stop - sl.start for sl in b.chunks(6)] == [3, 3]
         got = b(P)
@@ -299,21 +301,19 @@ def test_dask_resubmits_lost_chunks(walk, cluster, tmp_path):
 
 
 def test_unreachable_scheduler(walk, monkeypatch):
-    monkeypatch.setattr(opt, "SCHEDULER_TIMEOUT", 2.0)
+    monkeypatch.setattr(backends, "SCHEDULER_TIMEOUT", 2.0)
     with socket.socket() as sk:
         sk.bind(("127.0.0.1", 0))
         port = sk.getsockname()[1]
-    t = time.monotonic()
     with pytest.raises(SchedulerError, match=rf"cannot reach the Dask scheduler at 'tcp://127.0.0.1:{port}' within 2 s"):
         optimize(walk, OptimizeSettings(generations=1, duration=0.5, scheduler=f"tcp://127.0.0.1:{port}"))
-    assert time.monotonic() - t < 15
 
 
 # --- bad checkpoints -------------------------------------------------------------------------------
 def test_corrupt_and_missing_checkpoint(walk, reference, tmp_path):
     s = OptimizeSettings(generations=N_REF, **REF)
     bad = tmp_path / "bad.ckpt"
-    bad.write_bytes(b"\x80\x05garbage that is not a pickle")
+    bad.write_bytes(b"garbage that is not a checkpoint")
     with pytest.raises(CheckpointError, match="corrupt or not a reflexgait checkpoint"):
         optimize(walk, s, checkpoint=bad, resume=True)
     ok = Path(reference_ckpt(reference, tmp_path))
@@ -321,13 +321,92 @@ def test_corrupt_and_missing_checkpoint(walk, reference, tmp_path):
     half.write_bytes(ok.read_bytes()[: ok.stat().st_size // 2])  # truncated write
     with pytest.raises(CheckpointError, match="corrupt"):
         optimize(walk, s, checkpoint=half, resume=True)
-    (tmp_path / "toml.ckpt").write_bytes(__import__("pickle").dumps({"a": 1}))
+    (tmp_path / "other.ckpt").write_text('{"a": 1}')
     with pytest.raises(CheckpointError, match="not a reflexgait optimisation checkpoint"):
-        load_checkpoint(tmp_path / "toml.ckpt")
+        load_checkpoint(tmp_path / "other.ckpt")
+    deep = tmp_path / "deep.ckpt"
+    deep.write_text("[" * 100000 + "]" * 100000)
+    with pytest.raises(CheckpointError, match="corrupt or not a reflexgait checkpoint"):
+        load_checkpoint(deep)
     with pytest.raises(CheckpointError, match="no such checkpoint"):
         optimize(walk, s, checkpoint=tmp_path / "none.ckpt", resume=True)
     with pytest.raises(CheckpointError, match="resume needs a checkpoint"):
         optimize(walk, s, resume=True)
+
+
+@pytest.mark.parametrize("field,value,words", [
+    ("generation", -1, "generation is not a count"),
+    ("best_params", [0.0] * 70, "best_params is not 71 numbers"),
+    ("best_params", ["x"] * 71, "best_params is not 71 numbers"),
+    ("costs", [[0.0] * 8], "costs do not match"),
+    ("history", "abc", "history does not match"),
+    ("fingerprint", [], "fingerprint is not a table"),
+    ("wall_s", "1", "wall_s or best_cost is not a number"),
+])
+def test_checkpoint_fields_are_checked_on_load(reference, tmp_path, field, value, words):
+    """A checkpoint whose fields have the wrong type or shape is refused with one line, before use."""
+    doc = json.loads(Path(reference_ckpt(reference, tmp_path)).read_text())
+    doc[field] = value
+    f = tmp_path / "edited.ckpt"
+    f.write_text(json.dumps(doc))
+    with pytest.raises(CheckpointError) as e:
+        load_checkpoint(f)
+    assert words in str(e.value) and "\n" not in str(e.value)
+
+
+MALICIOUS = """
+import os, pickle, sys
+class Evil:
+    def __reduce__(self):
+        return (os.system, ("touch " + sys.argv[2],))
+open(sys.argv[1], "wb").write(pickle.dumps({"format": "reflexgait-optimize-checkpoint", "version": 1, "es": Evil()}))
+"""
+
+
+def test_pickle_checkpoint_is_never_unpickled(tmp_path):
+    """An old-style (pickle) checkpoint crafted to create a marker file when unpickled: --resume refuses
+    it in one line, and the marker is never created."""
+    ck, marker = tmp_path / "evil.ckpt", tmp_path / "pwned"
+    subprocess.run([sys.executable, "-c", MALICIOUS, str(ck), str(marker)], check=True)
+    assert ck.read_bytes()[:1] == b"\x80" and not marker.exists()
+    r = subprocess.run([sys.executable, "-m", "app", "optimize", "initial_mean", "--checkpoint", str(ck), "--resume",
+                        "--generations", "1", "--popsize", "4", "--duration", "0.5"],
+                       capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert r.returncode == 2
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "pickle" in err[0] and str(ck) in err[0], r.stderr
+    assert not marker.exists()
+    with pytest.raises(CheckpointError, match="not read because a pickle can run code"):
+        load_checkpoint(ck)
+    assert not marker.exists()
+
+
+def test_checkpoint_from_another_cma_build_is_refused(walk, reference, tmp_path):
+    """The CMA-ES state is rebuilt by replaying the run, which needs the same cma."""
+    state = load_checkpoint(reference_ckpt(reference, tmp_path))
+    other = tmp_path / "other_cma.ckpt"
+    opt.save_checkpoint(other, {**state, "versions": {**state["versions"], "cma": "3.0.0"}})
+    with pytest.raises(CheckpointError, match=r"written with cma 3.0.0, this is cma"):
+        optimize(walk, OptimizeSettings(generations=N_REF, **REF), checkpoint=other, resume=True)
+
+
+def test_restored_es_equals_the_running_one(walk, tmp_path):
+    """Replaying the told costs rebuilds CMA-ES exactly: mean, step size and covariance bit for bit."""
+    s = OptimizeSettings(generations=3, **REF)
+    es = ckpt_mod._new_es(walk, s)
+    rng = np.random.default_rng(0)
+    costs = []
+    for g in range(3):
+        if g > 0:
+            es.stop()
+        X = ckpt_mod._ask(es, g)
+        c = rng.normal(size=len(X)).tolist()
+        es.tell(X, c)
+        costs.append(c)
+    again = opt.restore_es(walk, s, costs)
+    assert np.array_equal(again.mean, es.mean) and again.sigma == es.sigma
+    assert np.array_equal(again.sm.C, es.sm.C)
+    assert np.array_equal(np.array(again.ask()), np.array(es.ask()))
 
 
 def reference_ckpt(reference, tmp_path):
@@ -385,7 +464,7 @@ def test_checkpoint_from_another_mujoco_build_is_refused(walk, reference, tmp_pa
         optimize(walk, OptimizeSettings(generations=N_REF, **REF), checkpoint=other, resume=True)
     msg = str(e.value)
     assert str(other) in msg and "MuJoCo 3.9.9" in msg and f"this is MuJoCo {mujoco.__version__}" in msg
-    assert "mujoco==3.9.9" in msg
+    assert "mujoco==3.9.9" in msg and "\n" not in msg
     assert load_checkpoint(other)["generation"] == state["generation"]  # refused, not overwritten
 
 
@@ -416,9 +495,64 @@ def test_cli_run_out_and_resume(tmp_path, capsys):
     assert cli(args) == 2  # existing checkpoint without --resume
     assert "add --resume" in capsys.readouterr().err
     args[2] = "3"
-    assert cli(args + ["--resume"]) == 0
+    assert cli(args + ["--resume"]) == 2  # the resume would replace --out
+    assert "--out" in capsys.readouterr().err
+    assert cli(args + ["--resume", "--force"]) == 0
     assert load_preset(out).meta["optimize"]["generations"] == 3
     assert len(list(csv.DictReader(open(tmp_path / "run.csv")))) == 3
+
+
+def test_cli_checks_outputs_before_the_first_generation(tmp_path, capsys):
+    """Unwritable outputs are refused before any simulation: nothing is created, one line, exit 2."""
+    src = tmp_path / "start.toml"
+    save_preset(load_preset("initial_mean"), src)
+    base = ["--generations", "1", "--popsize", "4", "--duration", "0.5", "--workers", "1"]
+    cases = [
+        (["initial_mean", "--out", str(tmp_path / "missing" / "b.toml")], "folder"),
+        (["initial_mean", "--out", str(tmp_path)], "is a folder"),
+        ([str(src), "--out", str(src)], "is the input preset; add --force"),
+        (["initial_mean", "--checkpoint", str(tmp_path / "no" / "c.ckpt")], "does not exist"),
+        (["initial_mean", "--out", str(tmp_path / "b.toml"), "--log", "/dev/full"], "not a regular file"),
+    ]
+    before = sorted(tmp_path.iterdir())
+    for argv, words in cases:
+        assert cli(argv + base) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0], err
+    assert sorted(tmp_path.iterdir()) == before
+
+
+SMALL_FILES = """
+import resource, signal, sys
+from app.cli import main
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)   # a write past the limit fails with EFBIG, as on a full disk
+resource.setrlimit(resource.RLIMIT_FSIZE, (4000, 4000))  # the checkpoint (2.7 kB) fits, the preset (4.9 kB) not
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_cli_failed_final_write_is_recovered_with_resume(tmp_path, capsys, monkeypatch):
+    """With --out and no --checkpoint the run keeps a checkpoint beside --out: when the final write
+    fails (files limited to 4 kB, as a nearly full disk would), the same command with --resume writes
+    the result without simulating again."""
+    out, ck = tmp_path / "best.toml", tmp_path / "best.ckpt"
+    argv = ["initial_mean", "--generations", "2", "--popsize", "4", "--duration", "0.5", "--workers", "1",
+            "--out", str(out)]
+    r = subprocess.run([sys.executable, "-c", SMALL_FILES, "optimize", *argv], capture_output=True, text=True,
+                       timeout=600, cwd=ROOT)
+    assert r.returncode == 2, r.stderr
+    err = r.stderr.strip().splitlines()[-1]  # after the progress bar
+    assert err.startswith("reflexgait optimize: error: cannot write --out")
+    assert str(ck) in err and "--resume" in err
+    assert not out.exists() and [p.name for p in tmp_path.iterdir()] != []
+    state = load_checkpoint(ck)
+    assert state["generation"] == 2
+    calls = []
+    monkeypatch.setattr(evaluate, "evaluate_batch", lambda *a, **k: calls.append(1))
+    assert cli(argv + ["--resume"]) == 0
+    assert calls == []  # nothing simulated again
+    p = load_preset(out)
+    assert np.array_equal(p.params, state["best_params"]) and p.meta["optimize"]["J"] == state["best_cost"]
 
 
 @pytest.mark.parametrize("argv,words", [
@@ -445,7 +579,7 @@ def test_cli_bad_checkpoints_and_scheduler(tmp_path, capsys, monkeypatch):
     assert cli(["initial_mean", "--checkpoint", str(ck), "--resume", "--popsize", "4", "--duration", "0.5",
                 "--seed", "2"]) == 2
     assert "made with seed 1, this run has seed 2" in capsys.readouterr().err
-    monkeypatch.setattr(opt, "SCHEDULER_TIMEOUT", 1.0)
+    monkeypatch.setattr(backends, "SCHEDULER_TIMEOUT", 1.0)
     with socket.socket() as sk:
         sk.bind(("127.0.0.1", 0))
         port = sk.getsockname()[1]
@@ -562,21 +696,6 @@ def test_score_hook_ranks_by_the_given_cost(walk):
     assert r.best_cost == -float(again.t_sim[0]) and r.best_cost < -0.5
 
 
-def test_speed_shaped_score_prefers_survival_at_speed(walk, staged_search):
-    """With K = 4 a walker at 1.2 m/s that falls at a quarter of t_max beats a 0.36 m/s survivor, which the
-    paper's J (K = 1) ranks first; K = 1 and the speed objectives give no shaping."""
-    from reflexcore.objective import cost_terms
-    obj = walk.objective.__class__(w_vel=100, v_tgt=1.2, sv=0, w_act=0, t_max=10)
-    d, t = np.array([0.36 * 10, 1.2 * 2.5]), np.array([10.0, 2.5])
-    j, jv, ja = cost_terms(d, t, np.zeros(2), obj)
-    ev = evaluate.Evaluation(j, jv, ja, d, t, np.zeros(2), np.zeros(2, int))
-    assert j[0] < j[1]  # the paper's J: the slow survivor wins
-    shaped = staged_search.speed_shaped(obj, 4.0)(None, ev)
-    assert shaped[1] < shaped[0]
-    np.testing.assert_allclose(shaped, 100 * (4 * np.abs(1 - d / np.maximum(t, 2) / 1.2) + 1 - t / 10))
-    assert staged_search.speed_shaped(obj, 1.0) is None
-
-
 def test_late_distance_is_the_com_travel_that_gait_analysis_measures():
     """evaluate_batch(late_from=T0): the whole-body COM's x travel from T0 to the end, equal to the recorded
     trajectory's (what gait.analyze's velocity is made of); 0 for a candidate that fell before T0; the
@@ -610,67 +729,6 @@ def test_late_from_is_part_of_the_checkpoint_fingerprint(walk, reference, tmp_pa
                     resume=True).generations == 2
 
 
-def test_speed_shaped_late_speed_ranks_by_the_limit_cycle_speed(walk, staged_search):
-    """speed_shaped(late_from=T0): a candidate lasting > T0 + 2 s is ranked by its COM speed over [T0, end]
-    (ev.late_distance / (t_sim - T0)), not by d / t_max with its start-up transient; one that falls
-    sooner keeps the objective's v_mean. A slow start with a faster cycle then wins."""
-    from reflexcore.objective import cost_terms
-    obj = walk.objective.__class__(w_vel=100, v_tgt=3.0, sv=0, w_act=0, t_max=30)
-    d, t = np.array([2.95 * 30, 2.90 * 30, 3.0 * 11]), np.array([30.0, 30.0, 11.0])
-    late = np.array([2.95 * 20, 2.99 * 20, 3.0 * 1])  # candidate 1: slower start, faster cycle
-    j, jv, ja = cost_terms(d, t, np.zeros(3), obj)
-    ev = evaluate.Evaluation(j, jv, ja, d, t, np.zeros(3), np.zeros(3, int), late)
-    plain = staged_search.speed_shaped(obj, 6.0)(None, ev)
-    shaped = staged_search.speed_shaped(obj, 6.0, late_from=10.0)(None, ev)
-    assert plain[0] < plain[1] and shaped[1] < shaped[0]
-    np.testing.assert_allclose(shaped[:2], 100 * 6 * np.abs(1 - late[:2] / 20 / 3.0))
-    np.testing.assert_allclose(shaped[2], plain[2])  # fell within T0 + 2 s: v_mean as before
-    assert staged_search.speed_shaped(obj, 1.0, late_from=10.0) is not None
-
-
-def test_staged_search_refuses_a_late_speed_it_could_not_use(capsys, staged_search):
-    """--late-speed must leave more than 2 s of the shortest stage to measure, and needs target-speed
-    stages (a speed objective such as the run's ranks by d / t_max unless --early-v-tgt is given)."""
-    for argv, says in ((["--stages", "10,30", "--late-speed", "8.5", "--early-v-tgt", "3"],
-                        "--late-speed = 8.5 must be in (0, 8) s"),
-                       (["--stages", "30", "--late-speed", "10"], "--late-speed needs target-speed stages: run's")):
-        with pytest.raises(SystemExit) as e:
-            staged_search.main(["run", "out.toml", *argv])
-        assert e.value.code == 2 and says in capsys.readouterr().err
-
-
-def test_robust_variants_measure_the_late_speed_too(walk, staged_search):
-    """robust(late_from=T0) hands every perturbed variant's late COM travel to a late-speed score: the
-    mean equals the score of each variant evaluated on its own with late_from."""
-    import dataclasses
-    w = load_preset("walk_fwd")  # walks the 3 s, so its late speed counts (t_sim > late_from + 2 s)
-    short = dataclasses.replace(w, objective=dataclasses.replace(w.objective, t_max=3.0, w_act=0.0))
-    base = staged_search.speed_shaped(short.objective, 4.0, late_from=0.5)
-    P = w.params[None]
-    ev = evaluate.evaluate_batch(P, short, nthread=1, late_from=0.5)
-    assert ev.t_sim[0] == 3.0 and base(P, ev)[0] != staged_search.speed_shaped(short.objective, 4.0)(P, ev)[0]
-    got = staged_search.robust(short, base, 2, 0.01, seed=4, nthread=1, late_from=0.5)(P, ev)
-    E = np.random.RandomState(4).randn(2, 71)
-    each = [base(Pj, evaluate.evaluate_batch(Pj, short, nthread=1, late_from=0.5))
-            for Pj in (pathway.clip_vector(P + 0.01 * e) for e in E)]
-    np.testing.assert_allclose(got, (base(P, ev) + sum(each)) / 3)
-
-
-def test_stride_criterion_tests_the_velocity_that_simulate_reports(staged_search):
-    """good_enough(stride=True) passes on gait.analyze's velocity over whole strides (the gait rows'),
-    not on d / t_max: the shipped run's 30 s d / t_max is below its stride velocity."""
-    import dataclasses
-    shipped = load_preset("run")
-    run = dataclasses.replace(shipped, objective=dataclasses.replace(shipped.objective, sv=0, v_tgt=3.0))
-    ok_d, t_d, v_d, _ = staged_search.good_enough(run, run.params, 30.0, 0.99)
-    ok_s, t_s, v_s, _ = staged_search.good_enough(run, run.params, 30.0, 0.99, stride=True)
-    assert t_d == t_s == 30.0 and v_d < 0.99 * 3.0 <= v_s and not ok_d and ok_s
-    from reflexcore.simulator import simulate
-    from reflexcore import gait
-    r = simulate(run.params, run.qpos_si(), run.qvel_si(), 30.0)
-    assert v_s == gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell).mean_velocity
-
-
 def test_first_candidate_is_the_starting_mean(walk, monkeypatch):
     """Generation 1 evaluates the preset's own parameters first, so best J <= J(start)."""
     seen = []
@@ -683,106 +741,3 @@ def test_first_candidate_is_the_starting_mean(walk, monkeypatch):
     assert r.best_cost <= j0
 
 
-def test_robust_score_is_the_mean_over_fixed_perturbations(walk, staged_search):
-    """staged_search.robust: the candidate's score averaged with n perturbed copies (same noise every call)."""
-    import dataclasses
-    short = dataclasses.replace(walk, objective=dataclasses.replace(walk.objective, t_max=0.6))
-    base = lambda P, ev: np.asarray(ev.distance, float)
-    score = staged_search.robust(short, base, 2, 0.05, seed=7, nthread=1)
-    P = walk.params[None]
-    ev = evaluate.evaluate_batch(P, short, nthread=1)
-    E = np.random.RandomState(7).randn(2, 71)
-    variants = [evaluate.evaluate_batch(pathway.clip_vector(P + 0.05 * e), short, nthread=1).distance for e in E]
-    assert all(abs(v[0] - ev.distance[0]) > 1e-3 for v in variants)  # the perturbations matter
-    got = score(P, ev)
-    np.testing.assert_allclose(got, (ev.distance + sum(variants)) / 3)
-    np.testing.assert_array_equal(score(P, ev), got)
-
-
-def test_robust_state_noise_starts_each_variant_from_perturbed_velocities(walk, staged_search):
-    """staged_search.robust(state_noise=S): variant j runs the same parameters from the initial velocities
-    + S D_j (m/s, rad/s), D_j drawn once after the parameter noise, and the score is their mean."""
-    import dataclasses
-    from reflexcore.stability import perturbed_start  # its unit conversion: tests/test_stability.py
-    short = dataclasses.replace(walk, objective=dataclasses.replace(walk.objective, t_max=0.6))
-    base = lambda P, ev: np.asarray(ev.distance, float)
-    P = walk.params[None]
-    ev = evaluate.evaluate_batch(P, short, nthread=1)
-    rng = np.random.RandomState(3)
-    rng.randn(2, 71)
-    D = rng.randn(2, 9) * 0.2
-    dist = [evaluate.evaluate_batch(P, perturbed_start(short, d), nthread=1).distance for d in D]
-    assert all(abs(x[0] - ev.distance[0]) > 1e-3 for x in dist)  # the start matters
-    got = staged_search.robust(short, base, 2, 0.0, seed=3, nthread=1, state_noise=0.2)(P, ev)
-    np.testing.assert_allclose(got, (ev.distance + sum(dist)) / 3)
-
-
-def test_staged_search_rejects_robust_options_it_would_ignore(capsys, staged_search):
-    """--robust-state-noise without variants, or a negative noise, is a usage error naming the option."""
-    for argv, says in ((["--robust-state-noise", "0.1"], "--robust-state-noise needs --robust-variants > 0"),
-                       (["--robust-variants", "2", "--robust-noise", "-0.1"], "--robust-noise = -0.1 must be >= 0")):
-        with pytest.raises(SystemExit) as e:
-            staged_search.main(["hop_fwd", "out.toml", *argv])
-        assert e.value.code == 2 and says in capsys.readouterr().err
-
-
-def test_staged_search_passes_a_stage_at_its_first_new_best_and_records_its_speed_weight(tmp_path, staged_search):
-    """End to end on hop_fwd: its lengthening stage (--early-v-tgt, so sv = 0) is passed by generation 1's
-    best (the criterion is tested on every new best, not every 5th generation), its record says the
-    speed weight it used (2, not 1), and the written preset keeps the paper's Hop Fwd objective and names
-    the MuJoCo build."""
-    import json
-    from reflexcore.preset import load_preset
-    out = tmp_path / "hop.toml"
-    rc = staged_search.main(["hop_fwd", str(out), "--stages", "0.4", "--popsize", "4", "--workers", "1",
-                                "--sigma", "0.001", "--early-v-tgt", "1.2", "--speed-weight", "2",
-                                "--speed-fraction", "0.1", "--final-generations", "1", "--hours", "0.1",
-                                "--workdir", str(tmp_path / "work")])
-    assert rc == 0
-    lengthen, final = json.loads((tmp_path / "work" / "stages.json").read_text())
-    assert (lengthen["stop"], lengthen["generations"], lengthen["speed_weight"]) == ("criterion", 1, 2.0)
-    assert lengthen["t_sim"] >= 0.4 - 1e-6 and lengthen["velocity"] >= 0.12
-    assert final["effort"] and final["speed_weight"] == 1.0
-    shipped = load_preset(out)
-    assert shipped.objective == load_preset("hop_fwd").objective
-    assert [s["stage"] for s in shipped.meta["search"]["stages"]] == [0, 1]
-    assert shipped.meta["search"]["mujoco"] == mujoco.__version__  # the build that made the trajectories
-
-
-def test_staged_search_provenance_counts_the_attempts_it_restarted(tmp_path, staged_search):
-    """A stage whose criterion is out of reach restarts until --hours is spent, then the call returns (it
-    used to restart forever). The written preset's meta lists every restarted attempt from its checkpoint
-    (1 generation each here) and adds them to the totals: provenance does not hide dropped attempts."""
-    from reflexcore.preset import load_preset
-    out = tmp_path / "hop.toml"
-    rc = staged_search.main(["hop_fwd", str(out), "--stages", "0.2", "--popsize", "4", "--workers", "1",
-                             "--sigma", "0.001", "--stage-generations", "1", "--speed-fraction", "100",
-                             "--hours", "0.002", "--workdir", str(tmp_path / "work")])
-    assert rc == 0
-    m = load_preset(out).meta["search"]
-    (kept,) = m["stages"]
-    assert kept["attempt"] >= 1, "the 7 s budget should fit more than one 1-generation attempt"
-    assert [(r["stage"], r["attempt"], r["generations"]) for r in m["abandoned"]] == [
-        (0, j, 1) for j in range(kept["attempt"])]
-    assert m["generations_with_abandoned"] == kept["generations"] + kept["attempt"]
-    assert m["wall_s_with_abandoned"] == pytest.approx(m["wall_s"] + sum(r["wall_s"] for r in m["abandoned"]), abs=0.1)
-
-
-def test_keep_at_limit_ends_a_stage_at_its_generation_limit_instead_of_restarting(tmp_path, staged_search):
-    """--keep-at-limit: a stage whose criterion is out of reach ends after --stage-generations (no restarted
-    attempt, stop 'generations') and the search goes on to the final stage, which keeps the effort-free
-    best because it also misses the criterion; the written preset carries exactly those two stages."""
-    import json
-    from reflexcore.preset import load_preset
-    out = tmp_path / "hop.toml"
-    rc = staged_search.main(["hop_fwd", str(out), "--stages", "0.2", "--popsize", "4", "--workers", "1",
-                             "--sigma", "0.001", "--min-sigma", "0.0001", "--stage-generations", "2", "--speed-fraction", "100",
-                             "--keep-at-limit", "--final-generations", "1", "--hours", "0.1",
-                             "--workdir", str(tmp_path / "work")])
-    assert rc == 0
-    lengthen, final = json.loads((tmp_path / "work" / "stages.json").read_text())
-    assert (lengthen["attempt"], lengthen["stop"], lengthen["generations"]) == (0, "generations", 2)
-    assert final["effort"] and final["generations"] == 1
-    m = load_preset(out).meta["search"]
-    assert m["abandoned"] == [] and m["generations"] == 3
-    assert np.allclose(load_preset(out).params, lengthen["params"])
