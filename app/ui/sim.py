@@ -120,10 +120,10 @@ class SimRunner:
         except Exception:  # noqa: BLE001
             traceback.print_exc()
 
-    def _simulator(self):
-        if self._sim is None:
+    def _simulator(self, physics):
+        if self._sim is None or self._sim.physics != physics:
             from reflexcore.simulator import BatchSimulator
-            self._sim = BatchSimulator(1, nthread=1)
+            self._sim = BatchSimulator(1, nthread=1, physics=physics)
             # external forces per body (N, N m; world frame): the simulator's kernel writes only
             # qfrc_applied, so a push set here stays until we clear it
             self._xfrc = self._sim.batch.bind("xfrc_applied")
@@ -149,7 +149,7 @@ class SimRunner:
         return sim.step(n)
 
     def _run(self, snap: Snapshot, t_req: float) -> None:
-        sim = self._simulator()
+        sim = self._simulator(snap.physics)
         obj = snap.objective
         horizon = min(self.preview_horizon, obj.t_max)
         # Preview: the first `horizon` s, scored as if t_max were the horizon.

@@ -17,6 +17,8 @@ import numpy as np
 from reflexcore import pathway
 from reflexcore.names import COORDS, TRANSLATIONAL
 from reflexcore.pathway import PARAM_INDEX, PARAM_NAMES, PARAMS, TARGETS, fmt_number
+from reflexcore.objective import TABLE3
+from reflexcore.physics import LEGACY, Physics
 from reflexcore.preset import Objective, Preset, PresetError, dumps_preset, loads_preset
 
 from .push import Push
@@ -26,23 +28,18 @@ from .validation import (MAX_PRESET_BYTES, InputError, check_choice, check_int, 
 # --- objectives of the paper's Table 3 ------------------------------------------------------------
 
 OWN_OBJECTIVE = "Preset's own"
-TABLE3: dict[str, dict] = {
-    "Walk Fwd": dict(w_vel=100.0, v_tgt=1.2, sv=0, w_act=1000.0),
-    "Walk Bkw": dict(w_vel=100.0, v_tgt=-1.2, sv=0, w_act=1000.0),
-    "Hop Fwd": dict(w_vel=100.0, v_tgt=None, sv=1, w_act=0.0),
-    "Hop Bkw": dict(w_vel=100.0, v_tgt=None, sv=-1, w_act=0.0),
-    "Run": dict(w_vel=100.0, v_tgt=None, sv=1, w_act=0.0),
-}
-OBJECTIVE_CHOICES: tuple[str, ...] = (OWN_OBJECTIVE, *TABLE3)
+# the paper's Table 3 rows (reflexcore.objective.TABLE3) under the names the page shows
+TABLE3_LABELS = {"Walk Fwd": "walk_fwd", "Walk Bkw": "walk_bkw", "Hop Fwd": "hop_fwd", "Hop Bkw": "hop_bkw",
+                 "Run": "run"}
+OBJECTIVE_CHOICES: tuple[str, ...] = (OWN_OBJECTIVE, *TABLE3_LABELS)
 
 
 def objective_for_choice(choice: str, own: Objective, t_max: float | None = None) -> Objective:
     """The Objective of a Table 3 row (or the preset's own), with t_max replaced when given."""
     check_choice(choice, OBJECTIVE_CHOICES, "objective")
     t = own.t_max if t_max is None else t_max
-    if choice == OWN_OBJECTIVE:
-        return dataclasses.replace(own, t_max=t)
-    return Objective(t_max=t, **TABLE3[choice])
+    base = own if choice == OWN_OBJECTIVE else TABLE3[TABLE3_LABELS[choice]]
+    return dataclasses.replace(base, t_max=t)
 
 
 @dataclass
@@ -93,6 +90,7 @@ class Snapshot:
     velocities: np.ndarray   # (9,) rad/s / m/s
     objective: Objective
     push: Push | None = None  # a push applied during the run (app.ui.push)
+    physics: Physics = LEGACY  # contact, activation dynamics and start the preset was found on
 
 
 @dataclass
@@ -397,7 +395,7 @@ class TunerState:
                       ((c, self.positions[c]) for c in COORDS)])
         qd = np.array([v if c in TRANSLATIONAL else math.radians(v) for c, v in
                        ((c, self.velocities[c]) for c in COORDS)])
-        return Snapshot(self.generation, self.params.copy(), q, qd, self.objective, self.push)
+        return Snapshot(self.generation, self.params.copy(), q, qd, self.objective, self.push, self.preset.physics)
 
     def value(self, name: str) -> float:
         return float(self.params[PARAM_INDEX[name]])
