@@ -1,4 +1,6 @@
-"""Rerun recordings of a rollout: the same signals as the CSV on a `sim_time` timeline, with a blueprint."""
+"""Rerun recordings of a rollout: the same signals as the CSV on a `sim_time` timeline, the 3D model
+(segments, muscle paths coloured by activation, GRF arrows) at every recorded sample, and a blueprint
+with the 3D view beside the time series."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -21,11 +23,62 @@ GROUPS = (  # (entity root, view title)
 
 
 def blueprint() -> rrb.Blueprint:
-    """A grid of time-series views, one per signal group, ready to read."""
+    """The 3D model beside a grid of time-series views, one per signal group, ready to read."""
     return rrb.Blueprint(
-        rrb.Grid(*[rrb.TimeSeriesView(origin=f"/{root}", name=title) for root, title in GROUPS]),
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="/model", name="Model"),
+            rrb.Grid(*[rrb.TimeSeriesView(origin=f"/{root}", name=title) for root, title in GROUPS]),
+            column_shares=[2, 3]),
         collapse_panels=True,
     )
+
+
+GRF_M_PER_BW = 0.35  # m of arrow per body weight (as the page draws them)
+CHAINS = (("pelvis", "femur_r", "tibia_r", "calcn_r"), ("pelvis", "femur_l", "tibia_l", "calcn_l"),
+          ("pelvis", "torso"))
+
+
+def log_model(rec: rr.RecordingStream, r: Rollout) -> None:
+    """The model's pose at every recorded sample: segment chains (body origins), muscle paths coloured
+    by activation (blue 0 to red 1), and each foot's GRF arrow; x forward, z up (the MJCF's frame)."""
+    import mujoco
+
+    from app.ui.scene import activation_rgb, muscle_site_paths
+    from reflexcore.model import coords_to_qpos, load_model
+
+    model = load_model()
+    data = mujoco.MjData(model)
+    chains = [[model.body(b).id for b in chain] for chain in CHAINS]
+    paths = muscle_site_paths(model)
+    qpos = coords_to_qpos(model, r.coords)
+    feet = [[model.geom(n).id for n in pair] for pair in (("heel_r", "toe_r"), ("heel_l", "toe_l"))]
+    rec.log("model", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    T = len(r.time)
+    seg, mus, grf_o = [], [], np.zeros((T, 2, 3))
+    for k in range(T):
+        data.qpos[:] = qpos[k]
+        mujoco.mj_kinematics(model, data)
+        seg.extend(data.xpos[c].copy() for c in chains)
+        mus.extend(data.site_xpos[p].copy() for p in paths)
+        for leg in range(2):
+            grf_o[k, leg] = data.geom_xpos[feet[leg]].mean(axis=0)
+    grf_o[:, :, 2] = 0.0
+    f = r.grf / r.body_weight  # (T, 2, [x, vertical])
+    grf_v = GRF_M_PER_BW * np.stack([f[..., 0], np.zeros_like(f[..., 0]), f[..., 1]], axis=-1)
+    times = [rr.TimeColumn("sim_time", duration=r.time)]
+    rec.send_columns("model/segments", indexes=times, columns=[
+        *rr.LineStrips3D.columns(strips=seg).partition([len(chains)] * T),
+        *rr.LineStrips3D.columns(colors=np.tile([[200, 190, 170]], (T * len(chains), 1)),
+                                 radii=np.full(T * len(chains), 0.02)).partition([len(chains)] * T)])
+    n = len(paths)
+    rec.send_columns("model/muscles", indexes=times, columns=[
+        *rr.LineStrips3D.columns(strips=mus).partition([n] * T),
+        *rr.LineStrips3D.columns(colors=activation_rgb(r.activation.reshape(-1)),
+                                 radii=np.full(T * n, 0.008)).partition([n] * T)])
+    rec.log("model/muscles", rr.LineStrips3D.from_fields(labels=list(MUSCLES)), static=True)
+    rec.send_columns("model/grf", indexes=times, columns=[
+        *rr.Arrows3D.columns(origins=grf_o.reshape(-1, 3), vectors=grf_v.reshape(-1, 3),
+                             colors=np.tile([[30, 160, 60], [230, 120, 20]], (T, 1))).partition([2] * T)])
 
 
 def _send(rec: rr.RecordingStream, path: str, t: np.ndarray, values: np.ndarray) -> None:
@@ -58,6 +111,7 @@ def write_rrd(r: Rollout, path: str | Path, name: str = "reflexgait") -> Path:
     rec = rr.RecordingStream(name)
     rec.save(str(path), default_blueprint=blueprint())
     log_rollout(rec, r)
+    log_model(rec, r)
     rec.flush()
     rec.disconnect()
     return path

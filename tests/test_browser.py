@@ -1,6 +1,8 @@
 """The browser tuner end to end in a real headless Chromium: page load, 71 bounded sliders, slider ->
-parameter -> preview, preset switch, initial-state restart, play/pause, invalid websocket values,
-import/export, several tabs, optimisation. Screenshots go to artifacts/screenshots/."""
+parameter -> preview, preset switch (asked first with unsaved changes), initial-state restart,
+play/pause, invalid websocket values, import/export, several tabs, optimisation, Rerun, slider names
+and keys, camera views and screenshot, timeline scrubber, push, any-channel plots, changes, undo/redo
+and objective. Screenshots go to artifacts/screenshots/; those for the docs to docs/screenshots/."""
 from __future__ import annotations
 
 import asyncio
@@ -13,18 +15,11 @@ import pytest
 
 from reflexcore import pathway
 from reflexcore.preset import dumps_preset, load_preset
+from ui_client import wait_for
 
 pytestmark = pytest.mark.browser
 
 
-def wait_for(pred, timeout: float = 20.0, what: str = "condition", interval: float = 0.05):
-    t0 = time.time()
-    while time.time() - t0 < timeout:
-        v = pred()
-        if v:
-            return v
-        time.sleep(interval)
-    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,6 @@ import asyncio
 import time
 
 import msgspec
-import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st

@@ -57,6 +57,7 @@ class Panels:
         with gui.add_folder("View", expand_by_default=False):
             self.follow = gui.add_checkbox("Follow pelvis", initial_value=True)
             self.show_muscles = gui.add_checkbox("Muscles", initial_value=True)
+            gui.add_markdown("Muscle colour = activation: 🟦 0 · 🟪 0.5 · 🟥 1")
             self.show_grf = gui.add_checkbox("GRF arrows", initial_value=True)
             self.camera = gui.add_button_group("Camera", ("Side", "Front", "Back", "Oblique"))
             self.shot_btn = gui.add_button("Screenshot of the 3D view (PNG)", icon=viser.Icon.CAMERA)

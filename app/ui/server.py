@@ -240,7 +240,9 @@ class TunerApp:
             self.events.emit("status", "")  # a message about the old run ("Fell at ...") goes with it
             self.events.emit("dirty", self.state.dirty_text())
             self.events.emit("changes", self.state.changes_markdown(), self.undo_depth())
-            self.events.emit("summary", "*simulating…*")
+            self.events.emit("summary", "*simulating…*" if self.runner.warm else
+                             "*warming up: the simulation kernel compiles on the first run after an install "
+                             "(later starts reuse its cache)…*")
             self.runner.request(self.state.snapshot())
 
     @_locked

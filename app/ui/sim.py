@@ -63,6 +63,7 @@ class SimRunner:
         self._busy = False
         self._sim = None
         self._xfrc = None
+        self.warm = False  # a run has finished in this process (the kernel is compiled)
         self._thread = threading.Thread(target=self._loop, name="reflexgait-sim", daemon=True)
         self._thread.start()
 
@@ -158,6 +159,7 @@ class SimRunner:
             if self._superseded():
                 return
         ro = sim.rollout(0)
+        self.warm = True
         pre_obj = dataclasses.replace(obj, t_max=horizon)
         summary = summarise(ro, pre_obj, horizon)
         if horizon >= obj.t_max:
