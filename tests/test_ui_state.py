@@ -221,6 +221,11 @@ def test_describe_texts():
     assert RS.describe("done", 10, {"gait": "hop", "velocity": -1.39}).startswith("hops at -1.39 m/s")
     assert RS.describe("done", 10, {"gait": "stand", "velocity": 0.01}).startswith("stands (0.01 m/s)")
     assert "irregular" in RS.describe("done", 10, {"gait": "irregular", "velocity": None})
+    short = {"gait": "stand", "velocity": 1.1, "n_strides": 1}
+    assert RS.describe("done", 3.0, short).startswith("moves at 1.10 m/s, too short to classify (1 stride analysed)")
+    assert RS.RunSummary(3.0, dict(short, status="done", t_sim=3.0, cost=1.0)).gait_class == "too short to classify"
+    standing = {"gait": "stand", "velocity": 0.01, "n_strides": 0}
+    assert RS.describe("done", 10, standing).startswith("stands (0.01 m/s)")
 
 
 def test_summarise_real_rollout(preset):

@@ -33,6 +33,8 @@ class RunSummary:
     def gait_class(self) -> str:
         if self.status in ("fell", "diverged"):
             return "fall"
+        if too_short(self.data):
+            return "too short to classify"
         return self.data.get("gait") or "?"
 
     def get(self, key: str) -> Any:
@@ -41,6 +43,16 @@ class RunSummary:
     @property
     def text(self) -> str:
         return describe(self.status, self.t_end, self.data, self.J)
+
+
+def too_short(data: Mapping) -> bool:
+    """Whether gait analysis called a moving run 'stand' only because it saw fewer than two strides
+    (a short run: the analysis skips its start)."""
+    from reflexcore.gait import STAND_SPEED
+
+    v = data.get("velocity")
+    return (data.get("gait") == "stand" and (data.get("n_strides") or 0) < 2
+            and isinstance(v, (int, float)) and math.isfinite(v) and abs(v) >= STAND_SPEED)
 
 
 def describe(status: str, t_end: float, data: Mapping | None, J: float | None = None) -> str:
@@ -54,7 +66,11 @@ def describe(status: str, t_end: float, data: Mapping | None, J: float | None = 
         cls = d.get("gait") or "?"
         v = d.get("velocity")
         vs = f"{v:.2f} m/s" if isinstance(v, (int, float)) and math.isfinite(v) else "? m/s"
-        if cls in VERBS:
+        if too_short(d):
+            n = d.get("n_strides") or 0
+            s = f"moves at {vs}, too short to classify ({n} stride{'s' if n != 1 else ''} analysed)"
+            cls = ""
+        elif cls in VERBS:
             s = f"{VERBS[cls]} at {vs}"
         elif cls == "stand":
             s = f"stands ({vs})"
@@ -62,7 +78,7 @@ def describe(status: str, t_end: float, data: Mapping | None, J: float | None = 
             s = f"moves irregularly at {vs}"
         else:
             s = f"survives {t_end:.1f} s ({vs})"
-        s += f" · {cls}"
+        s += f" · {cls}" if cls else ""
     if J is not None and math.isfinite(J):
         s += f" · J = {J:.4g}"
     return s
