@@ -15,6 +15,7 @@ TOPICS = (
     "record",    # (rollout or None, t) the record and playback time, five times a second (plots)
     "optimise",  # (Progress, text) the optimisation's state
     "rerun",     # (markdown) the Rerun viewer's link
+    "robustness",  # (markdown) the largest push the gait survives (app.ui.robustness)
     "tick",      # () three times a second: views put back widgets that disagree with the server
 )
 

@@ -121,6 +121,7 @@ class Panels:
         events.subscribe("summary", content(self.summary))
         events.subscribe("status", content(self.status_md))
         events.subscribe("rerun", content(self.rerun_md))
+        events.subscribe("robustness", content(self.robust_md))
         events.subscribe("tick", self.reconcile)
         events.subscribe("record", lambda ro, t: self.plots.update(ro, t, self.app.body_weight))
 
@@ -327,6 +328,11 @@ class Panels:
         self._button(self.push_btn, lambda c: app.apply_push())
         self._button(self.push_now_btn, lambda c: app.apply_push(now=True))
         self._button(self.push_clear_btn, lambda c: app.clear_push())
+        self.robust_btn = gui.add_button("Find the largest push it survives", icon=viser.Icon.SEARCH,
+                                         hint="bisection of forward and backward pushes (0.1 s on the chosen body at a "
+                                              "heel strike), in the background")
+        self.robust_md = gui.add_markdown("")
+        self._button(self.robust_btn, lambda c: app.find_robustness())
 
     # -- optimise --
     def _build_optimise(self) -> None:

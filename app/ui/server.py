@@ -9,6 +9,7 @@ state between them.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import os
 import shutil
@@ -32,6 +33,7 @@ from .panels import Panels
 from .playback import TRANSPORT, Playback, end_text, sample_index
 from .push import BODIES, DURATION_RANGE, FORCE_MAX, Push, check_push, recovery_text
 from .rerun_viewer import RerunViewer
+from .robustness import RobustnessProbe
 from .run_summary import RunSummary
 from .scene import GaitScene
 from .sim import RECORD_DT, SimRunner, SimUpdate
@@ -118,6 +120,7 @@ class TunerApp:
         self.playback = Playback(RECORD_DT)
         self.opt_form = OptimizeForm(duration=min(10.0, self.state.objective.t_max))
         self.push_form = dict(body="torso", force=200.0, direction=0.0, start=2.0, duration=0.2)
+        self.robustness = None  # app.ui.robustness.Robustness of the current settings, once asked
         self._own_workdir = workdir is None
         self.workdir = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix="reflexgait-serve-"))
         self.workdir.mkdir(parents=True, exist_ok=True)
@@ -149,6 +152,7 @@ class TunerApp:
         server.on_client_connect(self._on_connect)
 
         self.runner = SimRunner(self._on_sim_update)
+        self.probe = RobustnessProbe(self._on_robustness)
         self._restart()
         self._closing = threading.Event()
         self._render_thread = threading.Thread(target=self._render_loop, name="reflexgait-render", daemon=True)
@@ -238,6 +242,8 @@ class TunerApp:
             self.sim_error = ""
             self.playback.restart()
             self.events.emit("status", "")  # a message about the old run ("Fell at ...") goes with it
+            self.events.emit("robustness", "")
+            self.probe.cancel()
             self.events.emit("dirty", self.state.dirty_text())
             self.events.emit("changes", self.state.changes_markdown(), self.undo_depth())
             self.events.emit("summary", "*simulating…*" if self.runner.warm else
@@ -431,6 +437,23 @@ class TunerApp:
         if now:
             self.playback.seek(push.start, push.start)
         return push
+
+    @_locked
+    def find_robustness(self) -> None:
+        """Start the bisection for the largest forward and backward push the current gait survives."""
+        if self.rollout is None or not self.final:
+            raise InputError("wait for the full run first")
+        snap = dataclasses.replace(self.state.snapshot(), push=None)
+        self.robustness = None
+        self.probe.request(self.state.generation, snap, self.rollout, self.push_form["body"])
+        self.events.emit("robustness", "*robustness: starting…*")
+
+    def _on_robustness(self, generation: int, res) -> None:
+        with self.lock:
+            if generation != self.state.generation:
+                return  # the settings changed since
+            self.robustness = res
+            self.events.emit("robustness", res.text())
 
     @_locked
     def clear_push(self) -> None:
@@ -706,6 +729,7 @@ class TunerApp:
         self._closing.set()
         self._render_thread.join(timeout=3)
         self.runner.stop()
+        self.probe.stop()
         self.optimizer.close()
         self.stop_rerun_web()
         if self._own_workdir:

@@ -123,11 +123,7 @@ class SimRunner:
 
     def _simulator(self, physics):
         if self._sim is None or self._sim.physics != physics:
-            from reflexcore.simulator import BatchSimulator
-            self._sim = BatchSimulator(1, nthread=1, physics=physics)
-            # external forces per body (N, N m; world frame): the simulator's kernel writes only
-            # qfrc_applied, so a push set here stays until we clear it
-            self._xfrc = self._sim.batch.bind("xfrc_applied")
+            self._sim, self._xfrc = pushable_simulator(physics)
         return self._sim
 
     def _reset(self, sim, snap: Snapshot, t_end: float) -> None:
@@ -135,19 +131,33 @@ class SimRunner:
         self._xfrc[...] = 0.0
 
     def _advance(self, sim, push) -> int:
-        """Step one chunk, split at the push's first and last step so that the force acts on
-        exactly the steps in [start, start + duration); returns how many runs still run (0 or 1)."""
-        n = self.chunk
-        if push is not None:
-            k = int(sim.kstep[0])
-            k0 = int(round(push.start / sim.dt))
-            k1 = k0 + max(1, int(round(push.duration / sim.dt)))
-            nxt = next((b for b in (k0, k1) if b > k), None)
-            if nxt is not None:
-                n = min(n, nxt - k)
-            body = sim.model.body(push.body).id
-            self._xfrc[0, body, :3] = push.vector() if k0 <= k < k1 else (0.0, 0.0, 0.0)
-        return sim.step(n)
+        return step_with_push(sim, self._xfrc, push, self.chunk)
+
+
+def pushable_simulator(physics):
+    """(BatchSimulator of one run on `physics`, its xfrc_applied array (1, nbody, 6): external
+    force and torque per body, N and N m, world frame). The simulator's kernel writes only
+    qfrc_applied, so a push set here stays until it is cleared."""
+    from reflexcore.simulator import BatchSimulator
+
+    sim = BatchSimulator(1, nthread=1, physics=physics)
+    return sim, sim.batch.bind("xfrc_applied")
+
+
+def step_with_push(sim, xfrc, push, chunk: int) -> int:
+    """Step one chunk, split at the push's first and last step so that the force acts on exactly
+    the steps in [start, start + duration); returns how many runs still run (0 or 1)."""
+    n = chunk
+    if push is not None:
+        k = int(sim.kstep[0])
+        k0 = int(round(push.start / sim.dt))
+        k1 = k0 + max(1, int(round(push.duration / sim.dt)))
+        nxt = next((b for b in (k0, k1) if b > k), None)
+        if nxt is not None:
+            n = min(n, nxt - k)
+        body = sim.model.body(push.body).id
+        xfrc[0, body, :3] = push.vector() if k0 <= k < k1 else (0.0, 0.0, 0.0)
+    return sim.step(n)
 
     def _run(self, snap: Snapshot, t_req: float) -> None:
         sim = self._simulator(snap.physics)
