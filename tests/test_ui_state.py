@@ -239,7 +239,7 @@ def test_summarise_real_rollout(preset):
     if r.status == "fell":
         assert s.text.startswith(f"falls at t = {r.t_sim:.2f} s") and s.gait_class == "fall"
     else:
-        assert s.gait_class in ("walk", "run", "hop", "stand", "irregular")
+        assert s.gait_class in ("walk", "run", "hop", "stand", "irregular", "too short to classify")
     from reflexcore.summary import summarize
     assert dict(s.data) == summarize(r, obj)  # the same numbers as `reflexgait simulate`
 

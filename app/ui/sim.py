@@ -134,31 +134,6 @@ class SimRunner:
         return step_with_push(sim, self._xfrc, push, self.chunk)
 
 
-def pushable_simulator(physics):
-    """(BatchSimulator of one run on `physics`, its xfrc_applied array (1, nbody, 6): external
-    force and torque per body, N and N m, world frame). The simulator's kernel writes only
-    qfrc_applied, so a push set here stays until it is cleared."""
-    from reflexcore.simulator import BatchSimulator
-
-    sim = BatchSimulator(1, nthread=1, physics=physics)
-    return sim, sim.batch.bind("xfrc_applied")
-
-
-def step_with_push(sim, xfrc, push, chunk: int) -> int:
-    """Step one chunk, split at the push's first and last step so that the force acts on exactly
-    the steps in [start, start + duration); returns how many runs still run (0 or 1)."""
-    n = chunk
-    if push is not None:
-        k = int(sim.kstep[0])
-        k0 = int(round(push.start / sim.dt))
-        k1 = k0 + max(1, int(round(push.duration / sim.dt)))
-        nxt = next((b for b in (k0, k1) if b > k), None)
-        if nxt is not None:
-            n = min(n, nxt - k)
-        body = sim.model.body(push.body).id
-        xfrc[0, body, :3] = push.vector() if k0 <= k < k1 else (0.0, 0.0, 0.0)
-    return sim.step(n)
-
     def _run(self, snap: Snapshot, t_req: float) -> None:
         sim = self._simulator(snap.physics)
         obj = snap.objective
@@ -193,3 +168,29 @@ def step_with_push(sim, xfrc, push, chunk: int) -> int:
         ro = sim.rollout(0)
         summary = with_push_result(summarise(ro, obj, obj.t_max), ro, snap.push)
         self._publish(SimUpdate(snap.generation, "final", ro, summary, time.perf_counter() - t_req))
+
+
+def pushable_simulator(physics):
+    """(BatchSimulator of one run on `physics`, its xfrc_applied array (1, nbody, 6): external
+    force and torque per body, N and N m, world frame). The simulator's kernel writes only
+    qfrc_applied, so a push set here stays until it is cleared."""
+    from reflexcore.simulator import BatchSimulator
+
+    sim = BatchSimulator(1, nthread=1, physics=physics)
+    return sim, sim.batch.bind("xfrc_applied")
+
+
+def step_with_push(sim, xfrc, push, chunk: int) -> int:
+    """Step one chunk, split at the push's first and last step so that the force acts on exactly
+    the steps in [start, start + duration); returns how many runs still run (0 or 1)."""
+    n = chunk
+    if push is not None:
+        k = int(sim.kstep[0])
+        k0 = int(round(push.start / sim.dt))
+        k1 = k0 + max(1, int(round(push.duration / sim.dt)))
+        nxt = next((b for b in (k0, k1) if b > k), None)
+        if nxt is not None:
+            n = min(n, nxt - k)
+        body = sim.model.body(push.body).id
+        xfrc[0, body, :3] = push.vector() if k0 <= k < k1 else (0.0, 0.0, 0.0)
+    return sim.step(n)
