@@ -688,3 +688,31 @@ def test_changes_undo_redo_and_objective_in_the_page(page, tuner, fresh):
     expand(page, "Changes from the preset")
     expand(page, "GLU · gluteus")
     app.reset_all()
+
+
+def test_gait_cycle_chart_and_robustness(page, tuner, fresh):
+    """The mean cycle against the human curves with R (the numbers of reflexcore.summary), and the
+    largest push the gait survives, found in the background."""
+    server, app = tuner
+    wait_for(lambda: app.final and app.panels.cycle.data is not None, 90, "the full run's cycle chart")
+    open_tab(page, "Plots")
+    expand(page, "Gait cycle vs human")
+    page.get_by_label("Curve").first.click()
+    page.get_by_role("option", name="hip", exact=True).click()
+    wait_for(lambda: app.panels.cycle.curve == "hip", what="the hip curve")
+    R = app.full.data["R_hip"]
+    wait_for(lambda: f"R = {R:.2f}" in page.locator("body").inner_text(), what="R on the page")
+    page.evaluate("() => [...document.querySelectorAll('.uplot')].pop().scrollIntoView({block: 'center'})")
+    time.sleep(1.0)
+    docs_shot(page, "gait_cycle_vs_human")
+    expand(page, "Gait cycle vs human")
+    open_tab(page, "Push")
+    page.get_by_role("button", name="Find the largest push it survives").click()
+    wait_for(lambda: app.robustness is not None and app.robustness.done, 400, "the bisection")
+    res = app.robustness
+    assert set(res.survived) == {"forward", "backward"}
+    for k in ("forward", "backward"):
+        assert res.fell[k] is None or res.fell[k] - res.survived[k] <= 5.0 + 1e-9
+    wait_for(lambda: "Largest push survived" in page.locator("body").inner_text(), what="the readout")
+    docs_shot(page, "robustness")
+    open_tab(page, "Tune")

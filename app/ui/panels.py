@@ -93,6 +93,9 @@ class Panels:
                 self._guard(wd, (lambda v, k=k: self.plots.set_channel(k, "which", v)),
                             (lambda k=k: self.plots.channel[k][1]))
             self._guard(self.plots.leg_dd, self.plots.set_leg, lambda: self.plots.leg)
+            from .cycle_view import CycleChart
+            self.cycle = CycleChart(server)
+            self._guard(self.cycle.dropdown, self.cycle.set_curve, lambda: self.cycle.curve)
             for key, cb in self.plots.checks.items():
                 self._guard(cb, (lambda v, k=key: self.plots.set_shown(k, v)), (lambda k=key: self.plots.shown[k]))
         with tabs.add_tab("Push", icon=viser.Icon.HAND_STOP):
@@ -122,6 +125,7 @@ class Panels:
         events.subscribe("status", content(self.status_md))
         events.subscribe("rerun", content(self.rerun_md))
         events.subscribe("robustness", content(self.robust_md))
+        events.subscribe("final", self.cycle.show)
         events.subscribe("tick", self.reconcile)
         events.subscribe("record", lambda ro, t: self.plots.update(ro, t, self.app.body_weight))
 

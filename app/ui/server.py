@@ -499,6 +499,7 @@ class TunerApp:
                 self.full, self.final_wall_s = upd.summary, upd.wall_s
                 self.rollout = upd.rollout
                 self.final = True
+                self.events.emit("final", upd.rollout)
             self.events.emit("summary", self.summary_markdown())
             self._force = True
 

@@ -1,0 +1,42 @@
+"""The page's gait-cycle chart data (app.ui.cycle_view) equals what reflexcore.summary reports."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from reflexcore.preset import load_preset
+
+
+@pytest.fixture(scope="module")
+def walk():
+    from reflexcore.simulator import simulate
+
+    p = load_preset("walk_fwd")
+    r = simulate(p.params, p.qpos_si(), p.qvel_si(), 8.0)
+    return p, r
+
+
+def test_cycle_data_matches_the_summary(walk):
+    from app.ui.cycle_view import cycle_data
+    from reflexcore.preset import objective_for
+    from reflexcore.summary import summarize
+
+    p, r = walk
+    d = cycle_data(r)
+    s = summarize(r, objective_for(p, 8.0))
+    assert d["reference"] == s["reference"] == "walk" and d["n_cycles"] >= 3
+    for name in ("hip", "knee", "ankle", "grf"):
+        c = d[name]
+        assert c["R"] == pytest.approx(s[f"R_{name}"], abs=1e-12)
+        assert c["pct"].shape == c["mean"].shape == c["ref"].shape == (51,)
+        assert np.all(c["lo"] <= c["mean"] + 1e-12) and np.all(c["hi"] >= c["mean"] - 1e-12)
+        assert np.any(c["hi"] > c["lo"])  # cycles differ a little: a spread
+
+
+def test_no_cycle_no_chart():
+    from app.ui.cycle_view import cycle_data
+    from reflexcore.simulator import simulate
+
+    p = load_preset("walk_fwd")
+    r = simulate(p.params, p.qpos_si(), p.qvel_si(), 0.8)  # shorter than the analysis' skip
+    assert cycle_data(r) is None
