@@ -714,5 +714,7 @@ def test_gait_cycle_chart_and_robustness(page, tuner, fresh):
     for k in ("forward", "backward"):
         assert res.fell[k] is None or res.fell[k] - res.survived[k] <= 5.0 + 1e-9
     wait_for(lambda: "Largest push survived" in page.locator("body").inner_text(), what="the readout")
+    page.get_by_text("Largest push survived").scroll_into_view_if_needed()
+    time.sleep(0.5)
     docs_shot(page, "robustness")
     open_tab(page, "Tune")

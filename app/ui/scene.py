@@ -17,7 +17,6 @@ from reflexcore.model import CONTACT_SPHERES, coords_to_qpos, ground_corrected, 
 from reflexcore.names import MUSCLES
 
 GRF_SCALE = 0.35         # m of arrow per body weight (a running peak of ~3 BW stays in view)
-BONE_ALPHA = 0.45        # opacity of the segments' capsules, so that the muscles inside show
 GRF_MIN_BW = 0.01        # arrows shorter than this (in BW) are hidden
 MARK_RANGE = 12          # distance labels drawn from pelvis - 12 m to pelvis + 12 m
 GROUND_EXTENT = (-150.0, 250.0)  # m: ground grid and metre ticks along x
@@ -62,10 +61,6 @@ class GaitScene:
         self.body_weight = self.lay.body_weight
 
         server.scene.set_up_direction("+z")
-        spheres = {self.model.geom(n).id for n in CONTACT_SPHERES}
-        for g in range(self.model.ngeom):  # this model copy is drawn only, never simulated
-            if g not in spheres and self.model.geom_bodyid[g] != 0:
-                self.model.geom_rgba[g, 3] = min(self.model.geom_rgba[g, 3], BONE_ALPHA)
         self.mj = ViserMujocoScene(server, self.model, num_envs=1)
         self.mj.camera_tracking_enabled = False  # we shift the world ourselves (x only)
         # Replace the MJCF floor (an infinite grid that cannot follow the pelvis) by our own ground.
