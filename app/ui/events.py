@@ -14,6 +14,7 @@ TOPICS = (
     "clock",     # (time markdown, metrics markdown) ten times a second
     "record",    # (rollout or None, t) the record and playback time, five times a second (plots)
     "final",     # (rollout) the full run of the current settings has finished
+    "reference",  # (rollout or None) a run pinned as B for comparison, or none
     "optimise",  # (Progress, text) the optimisation's state
     "rerun",     # (markdown) the Rerun viewer's link
     "robustness",  # (markdown) the largest push the gait survives (app.ui.robustness)

@@ -93,6 +93,11 @@ class Panels:
                 self._guard(wd, (lambda v, k=k: self.plots.set_channel(k, "which", v)),
                             (lambda k=k: self.plots.channel[k][1]))
             self._guard(self.plots.leg_dd, self.plots.set_leg, lambda: self.plots.leg)
+            self.pin_btn = gui.add_button("Pin this run as B (compare)", icon=viser.Icon.PIN,
+                                          hint="later runs (A) are drawn beside it in the channel charts")
+            self.unpin_btn = gui.add_button("Remove B", icon=viser.Icon.PIN_OFF)
+            self._button(self.pin_btn, lambda c: app.pin_reference())
+            self._button(self.unpin_btn, lambda c: app.clear_reference())
             from .cycle_view import CycleChart
             self.cycle = CycleChart(server)
             self._guard(self.cycle.dropdown, self.cycle.set_curve, lambda: self.cycle.curve)
@@ -126,6 +131,7 @@ class Panels:
         events.subscribe("rerun", content(self.rerun_md))
         events.subscribe("robustness", content(self.robust_md))
         events.subscribe("final", self.cycle.show)
+        events.subscribe("reference", self.plots.set_reference)
         events.subscribe("tick", self.reconcile)
         events.subscribe("record", lambda ro, t: self.plots.update(ro, t, self.app.body_weight))
 

@@ -18,6 +18,7 @@ from .validation import InputError, check_choice, check_number, short_repr
 WINDOW_S = 4.0    # s of history shown by default (about three strides of walking)
 WINDOW_RANGE = (0.5, 60.0)  # s
 SIDE_STYLE = {0: ("#1f77b4", []), 1: ("#e6550d", [6, 3])}  # right: blue solid; left: orange dashed
+B_STYLE = {0: ("#9e9e9e", []), 1: ("#bdbdbd", [6, 3])}  # the pinned run B: greys, same dashes
 CHANNEL_DEFAULTS = (("activation", "SOL"), ("joint angle", "knee"))
 ASPECT = 1.25     # width / height of a chart
 MAX_POINTS = 400  # samples per series sent to the browser (decimated)
@@ -51,6 +52,7 @@ class LivePlots:
         gui = server.gui
         self.leg = "right"
         self.window_s = WINDOW_S
+        self.reference = None  # a pinned Rollout drawn beside the current one (A/B)
         self.shown = {k: (k in DEFAULT_MUSCLES) for k in (KEY_OF_BASE[b] for b in MUSCLE_BASES)}
         self.window = gui.add_number("Window (s)", WINDOW_S, min=WINDOW_RANGE[0], max=WINDOW_RANGE[1], step=0.5,
                                      hint="seconds of the record shown, up to the playback time")
@@ -103,11 +105,21 @@ class LivePlots:
         u = channels.unit(signal)
         return f"{signal} · {which}" + (f" ({u})" if u else "")
 
-    @staticmethod
-    def _channel_series(signal: str, which: str) -> tuple:
+    def _channel_series(self, signal: str, which: str) -> tuple:
         labels = [f"COM {which}"] if signal == "centre of mass" else [f"{which} right", f"{which} left"]
-        return (up.Series(label="t (s)"),) + tuple(
-            up.Series(label=lab, stroke=SIDE_STYLE[k][0], width=2, dash=SIDE_STYLE[k][1]) for k, lab in enumerate(labels))
+        out = [up.Series(label="t (s)")] + [
+            up.Series(label=lab, stroke=SIDE_STYLE[k][0], width=2, dash=SIDE_STYLE[k][1]) for k, lab in enumerate(labels)]
+        if self.reference is not None:  # the pinned run B, paler
+            out += [up.Series(label=f"B {lab}", stroke=B_STYLE[k][0], width=1.5, dash=B_STYLE[k][1])
+                    for k, lab in enumerate(labels)]
+        return tuple(out)
+
+    def set_reference(self, rollout) -> None:
+        """Overlay a pinned run B (None: remove it) on the channel charts."""
+        self.reference = rollout
+        for (sig, which), plot in zip(self.channel, self.channel_plots):
+            plot.series = self._channel_series(sig, which)
+        self._last = None
 
     def set_channel(self, k: int, part: str, value: Any) -> None:
         """Chart k shows another signal ('signal') or another muscle/joint/part of it ('which')."""
@@ -162,5 +174,14 @@ class LivePlots:
             q = np.degrees(rollout.coords[idx])
             ang = [q[:, COORDS.index(f"{j}_{s}")] for s in ("r", "l") for j in JOINTS]
             self.ang.data = (tt, *ang)
+            ref = self.reference
             for (sig, which), plot in zip(self.channel, self.channel_plots):
-                plot.data = (tt, *[v for _, v in channels.series(rollout, sig, which, idx)])
+                cols = [v for _, v in channels.series(rollout, sig, which, idx)]
+                if ref is not None and len(ref.time):
+                    all_b = channels.series(ref, sig, which, np.arange(len(ref.time)))
+                    beyond = tt > ref.time[-1] + 1e-9
+                    for _, v in all_b:
+                        b = np.interp(tt, ref.time, v)
+                        b[beyond] = np.nan
+                        cols.append(b)
+                plot.data = (tt, *cols)

@@ -121,6 +121,7 @@ class TunerApp:
         self.opt_form = OptimizeForm(duration=min(10.0, self.state.objective.t_max))
         self.push_form = dict(body="torso", force=200.0, direction=0.0, start=2.0, duration=0.2)
         self.robustness = None  # app.ui.robustness.Robustness of the current settings, once asked
+        self.reference = None   # (rollout, RunSummary, label) of a pinned run B
         self._own_workdir = workdir is None
         self.workdir = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix="reflexgait-serve-"))
         self.workdir.mkdir(parents=True, exist_ok=True)
@@ -456,6 +457,24 @@ class TunerApp:
             self.events.emit("robustness", res.text())
 
     @_locked
+    def pin_reference(self) -> str:
+        """Keep the current full run as B, drawn beside later runs (A) in the channel charts."""
+        if self.rollout is None or not self.final or self.full is None:
+            raise InputError("wait for the full run first")
+        d = self.state.diff()
+        label = self.state.preset.name + (f" ({d.text()} changed)" if d else "")
+        self.reference = (self.rollout, self.full, label)
+        self.events.emit("reference", self.rollout)
+        self.events.emit("summary", self.summary_markdown())
+        return label
+
+    @_locked
+    def clear_reference(self) -> None:
+        self.reference = None
+        self.events.emit("reference", None)
+        self.events.emit("summary", self.summary_markdown())
+
+    @_locked
     def clear_push(self) -> None:
         if self.state.push is not None:
             self.state.set_push(None)
@@ -513,6 +532,9 @@ class TunerApp:
             lines.append(f"**Full run ({self.full.horizon:g} s):** {self.full.text}")
         elif not self.final:
             lines.append("*full run simulating…*")
+        if self.reference is not None:
+            _, s, label = self.reference
+            lines.append(f"**B (pinned, {label}):** {s.text}")
         push = self.state.push
         if push is not None:
             res = self.full.push_result if self.full is not None else None
