@@ -22,7 +22,7 @@ VALUES = st.recursive(SCALARS, lambda c: st.lists(c, max_size=4) | st.dictionari
 FIELDS = st.sampled_from(["value", "value", "value", "removed", "update_cb", "sync_cb", "min", "max", "step",
                           "label", "visible", "disabled", "options", "is_button", "uuid", "order"]) | st.text(max_size=10)
 # buttons whose click starts real work (an optimisation process, a viewer, a file) get every value but a click
-COSTLY = ("opt_start", "rerun_web_btn", "rrd_btn", "export_btn", "opt_load")
+COSTLY = ("opt_start", "rerun_web_btn", "rrd_btn", "export_btn", "opt_load", "shot_btn", "robust_btn")
 # the server's own threads (simulation, optimiser) use `random` while cases run: not the strategies
 pytestmark = pytest.mark.filterwarnings("ignore::hypothesis.errors.HypothesisDeprecationWarning")
 SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],

@@ -456,3 +456,18 @@ def test_serve_parser_defaults_and_bad_preset():
         ap.parse_args(["serve", "--port", "70000"])
     with pytest.raises(PresetError, match="unknown preset"):  # refused before any port is bound
         serve_cmd.run(ap.parse_args(["serve", "--preset", "no_such_preset", "--port", "0"]))
+
+
+def test_every_icon_the_panels_use_exists():
+    """viser's Icon enum names icons its archive lacks (PIN_OFF): the page would fail to build."""
+    import re
+    from pathlib import Path
+
+    import viser
+    import viser._icons as icons
+
+    ui = Path(__file__).resolve().parent.parent / "app" / "ui"
+    names = set(re.findall(r"viser\.Icon\.(\w+)", "".join(p.read_text() for p in ui.glob("*.py"))))
+    assert len(names) > 10
+    for n in sorted(names):
+        icons.svg_from_icon(getattr(viser.Icon, n))

@@ -95,7 +95,7 @@ class Panels:
             self._guard(self.plots.leg_dd, self.plots.set_leg, lambda: self.plots.leg)
             self.pin_btn = gui.add_button("Pin this run as B (compare)", icon=viser.Icon.PIN,
                                           hint="later runs (A) are drawn beside it in the channel charts")
-            self.unpin_btn = gui.add_button("Remove B", icon=viser.Icon.PIN_OFF)
+            self.unpin_btn = gui.add_button("Remove B", icon=viser.Icon.PINNED_OFF)
             self._button(self.pin_btn, lambda c: app.pin_reference())
             self._button(self.unpin_btn, lambda c: app.clear_reference())
             from .cycle_view import CycleChart
