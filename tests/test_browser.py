@@ -654,6 +654,7 @@ def test_plot_any_channel(page, tuner, fresh):
     wait_for(lambda: "B (pinned, walk_fwd)" in page.locator("body").inner_text(), what="B pinned")
     app.set_param("c.GAS", 0.2)
     wait_for(lambda: app.final and len(plot.series) == 5, 60, "the A/B chart")
+    app.seek(min(2.5, app._recorded_end()))  # the restart rewound playback to t = 0: show both up to here
     wait_for(lambda: len(plot.data) == 5 and len(plot.data[0]) > 10, what="A and B data")
     assert not np.allclose(plot.data[1], plot.data[3], equal_nan=True)
     page.get_by_role("button", name="Remove B").click()
