@@ -1,6 +1,8 @@
 """The browser tuner end to end in a real headless Chromium: page load, 71 bounded sliders, slider ->
-parameter -> preview, preset switch, initial-state restart, play/pause, invalid websocket values,
-import/export, several tabs, optimisation. Screenshots go to artifacts/screenshots/."""
+parameter -> preview, preset switch (asked first with unsaved changes), initial-state restart,
+play/pause, invalid websocket values, import/export, several tabs, optimisation, Rerun, slider names
+and keys, camera views and screenshot, timeline scrubber, push, any-channel plots, changes, undo/redo
+and objective. Screenshots go to artifacts/screenshots/; those for the docs to docs/screenshots/."""
 from __future__ import annotations
 
 import asyncio
@@ -13,18 +15,11 @@ import pytest
 
 from reflexcore import pathway
 from reflexcore.preset import dumps_preset, load_preset
+from ui_client import wait_for
 
 pytestmark = pytest.mark.browser
 
 
-def wait_for(pred, timeout: float = 20.0, what: str = "condition", interval: float = 0.05):
-    t0 = time.time()
-    while time.time() - t0 < timeout:
-        v = pred()
-        if v:
-            return v
-        time.sleep(interval)
-    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
 
 
 @pytest.fixture(scope="module")
@@ -41,15 +36,15 @@ def presets_dir(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def tuner(presets_dir, tmp_path_factory):
-    """The tuner on an in-process viser server at 127.0.0.1:<free port>."""
-    import viser
+    """The tuner on an in-process server at 127.0.0.1:<free port>, as `reflexgait serve` starts it."""
+    from app.ui.server import serve
 
-    from app.ui.server import TunerApp
-
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    app = TunerApp(server, preset="walk_fwd", presets_dir=presets_dir,
-                   workdir=tmp_path_factory.mktemp("work"))
+    server, app = serve(host="127.0.0.1", port=0, preset="walk_fwd", presets_dir=presets_dir,
+                        workdir=tmp_path_factory.mktemp("work"))
     app.notes = []
+    app.refusals = []
+    inner = app.guard.on_refuse
+    app.guard.on_refuse = lambda cid, text: (app.refusals.append((cid, text)), inner(cid, text))
     orig = app.notify
 
     def spy(client, title, body, color="red"):
@@ -102,6 +97,26 @@ def slider_thumb(page, app, name: str):
     return page.locator(f'[id="{app.panels.sliders[name]._impl.uuid}"] [role="slider"]')
 
 
+DOCS_SHOTS = Path(__file__).resolve().parent.parent / "docs" / "screenshots"
+
+
+def docs_shot(page, name: str) -> Path:
+    """A screenshot for docs/screenshots/ (the page at 1400x900, reduced to 256 colours: small PNGs)."""
+    from PIL import Image
+
+    DOCS_SHOTS.mkdir(parents=True, exist_ok=True)
+    path = DOCS_SHOTS / f"{name}.png"
+    close = page.locator(".mantine-Notification-root").filter(has_text="Software WebGL").locator("button")
+    if close.count():
+        close.first.click()
+        time.sleep(0.5)
+    raw = path.with_suffix(".raw.png")
+    page.screenshot(path=str(raw))
+    Image.open(raw).convert("RGB").quantize(256).save(path, optimize=True)
+    raw.unlink()
+    return path
+
+
 def open_tab(page, name: str) -> None:
     page.get_by_role("tab", name=name).click()
 
@@ -134,8 +149,8 @@ def test_page_loads_with_71_bounded_sliders(page, tuner, fresh, screenshots_dir)
         n, lo, hi = found[p.name]
         assert n == 1, p.name
         assert (float(lo), float(hi)) == (p.lower, p.upper), p.name
-    # all parameter sliders plus the playback speed slider, nothing else
-    assert page.locator('[role="slider"]').count() == 72
+    # all parameter sliders plus the playback speed and time sliders, nothing else
+    assert page.locator('[role="slider"]').count() == 73
     wait_for(lambda: "Preview" in page.locator("body").inner_text(), what="the preview summary on the page")
     body = page.locator("body").inner_text()
     # the preview summary is the server's own text for the loaded preset's run
@@ -174,9 +189,20 @@ def test_slider_edit_changes_parameter_and_preview(page, tuner, fresh, screensho
 def test_switching_presets_resets(page, tuner, fresh, screenshots_dir):
     server, app = tuner
     open_tab(page, "Tune")
-    app.set_param("kF.VAS.VAS", 0.9)  # a modification that the switch must drop
+    app.set_param("kF.VAS.VAS", 0.9)  # a modification that the switch must drop, once confirmed
     page.get_by_label("Preset").first.click()
     page.get_by_role("option", name="walk_alt").click()
+    keep = page.get_by_role("button", name="Keep editing")
+    keep.wait_for(timeout=20000)  # asked first: nothing changed yet
+    assert app.state.preset.name == "walk_fwd" and app.state.value("kF.VAS.VAS") == 0.9
+    assert "would be lost by loading walk_alt" in page.locator("body").inner_text()
+    docs_shot(page, "unsaved_changes_asked")
+    keep.click()
+    wait_for(lambda: keep.count() == 0 or not keep.is_visible(), what="the question to go")
+    assert app.state.preset.name == "walk_fwd" and app.state.value("kF.VAS.VAS") == 0.9
+    page.get_by_label("Preset").first.click()
+    page.get_by_role("option", name="walk_alt").click()
+    page.get_by_role("button", name="Discard changes and load walk_alt").click()
     wait_for(lambda: app.state.preset.name == "walk_alt", what="walk_alt loaded")
     alt = load_preset(presets_dir_of(app) / "walk_alt.toml")
     assert np.array_equal(app.state.params, alt.params) and not app.state.dirty
@@ -391,7 +417,7 @@ def test_optimisation_runs_and_loads_best(page, tuner, fresh, screenshots_dir):
     open_tab(page, "Optimise")
     type_number(page.get_by_label("Generations"), 2)
     type_number(page.get_by_label("Population"), 4)
-    type_number(page.get_by_label("Duration (s)"), 0.5)
+    type_number(page.get_by_label("Duration (s)", exact=True), 0.5)
     wait_for(lambda: (app.opt_form.generations, app.opt_form.popsize, app.opt_form.duration) == (2, 4, 0.5),
              what="the optimisation form")
     page.get_by_role("button", name="Start / resume").click()
@@ -447,10 +473,259 @@ def test_rerun_download_and_web_viewer(page, tuner, fresh, tmp_path):
             return False
     wait_for(up, 30, "the Rerun web viewer to answer on 127.0.0.1")
     wait_for(lambda: page.get_by_text("Rerun web viewer:").count() > 0, what="the link on the page")
-    proc = app._rerun_proc
+    pgid = app.rerun.pgid
+    assert app.rerun.group_alive(pgid)
     app.stop_rerun_web()
     # the `rerun` entry point runs the viewer as a child: stopping must leave none of its group behind
-    from app.ui.server import _group_alive
-    assert not _group_alive(proc)
+    assert not app.rerun.group_alive(pgid)
     assert not up()
+    open_tab(page, "Tune")
+
+
+def test_the_page_sends_nothing_the_guard_refuses(page, tuner):
+    """Everything the real page sent during these tests passed the websocket whitelist."""
+    server, app = tuner
+    page_id = min(server.get_clients())
+    assert not [t for c, t in app.refusals if c == page_id]
+
+
+def test_sliders_are_named_and_arrow_keys_stay_on_them(page, tuner, fresh):
+    """Every slider's accessible name is its label (the parameter name); arrow keys on a focused
+    slider move the slider only, while on the 3D view they still turn the camera."""
+    server, app = tuner
+    open_tab(page, "Tune")
+    names = page.evaluate("""() => [...document.querySelectorAll('[role="slider"]')].map(
+        t => t.getAttribute("aria-label"))""")
+    assert set(p.name for p in pathway.PARAMS) <= set(names) and "Speed (x)" in names and "Time (s)" in names
+    expand(page, "SOL · soleus")
+    thumb = page.get_by_role("slider", name="kL.SOL.SOL", exact=True)
+    thumb.wait_for(timeout=10000)
+    assert thumb.count() == 1
+    client = server.get_clients()[min(server.get_clients())]
+    v0 = app.state.value("kL.SOL.SOL")
+    cam0 = np.array(client.camera.position)
+    thumb.focus()
+    for _ in range(3):
+        page.keyboard.press("ArrowRight")
+    page.keyboard.down("ArrowLeft")
+    time.sleep(0.6)
+    page.keyboard.up("ArrowLeft")
+    wait_for(lambda: app.state.value("kL.SOL.SOL") != v0, what="the slider to move by keyboard")
+    time.sleep(0.8)
+    assert np.allclose(client.camera.position, cam0, atol=1e-6)  # the camera did not move
+    # the same key on the 3D view does turn the camera (so the check above can fail)
+    page.mouse.click(900, 600)
+    page.keyboard.down("ArrowLeft")
+    time.sleep(0.8)
+    page.keyboard.up("ArrowLeft")
+    wait_for(lambda: not np.allclose(client.camera.position, cam0, atol=1e-3), what="the camera to turn")
+    expand(page, "SOL · soleus")
+    app.reset_all()
+    # the camera presets put it back; a screenshot of the 3D view downloads as PNG
+    page.get_by_text("View", exact=True).first.click()
+    page.get_by_role("button", name="Front", exact=True).click()
+    wait_for(lambda: client.camera.position[0] > 2.0, what="the front view")
+    page.get_by_role("button", name="Side", exact=True).click()
+    wait_for(lambda: np.allclose(client.camera.position, (0.4, -2.9, 1.15), atol=1e-3), what="the side view")
+    with page.expect_download(timeout=60000) as dl:
+        page.get_by_role("button", name="Screenshot of the 3D view (PNG)").click()
+    png = dl.value.path().read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
+    page.get_by_text("View", exact=True).first.click()
+
+
+def _time_input(page, app):
+    return page.locator(f'[id="{app.panels.time_slider._impl.uuid}"]').locator("xpath=..").locator(
+        "input.mantine-NumberInput-input")
+
+
+def test_timeline_scrubber_moves_pose_plots_and_metrics(page, tuner, fresh):
+    server, app = tuner
+    wait_for(lambda: app.final, 60, "the full run")
+    open_tab(page, "Plots")
+    type_number(_time_input(page, app), 3.5)
+    wait_for(lambda: app.playback.t == pytest.approx(3.5), what="the seek")
+    assert not app.playback.playing
+    wait_for(lambda: "t = 3.50 s" in page.locator("body").inner_text(), what="the time readout")
+    wait_for(lambda: "| time | 3.50 s |" in app.panels.metrics_md.content, what="metrics at 3.5 s")
+    wait_for(lambda: len(app.panels.plots.act.data[0]) and app.panels.plots.act.data[0][-1] == pytest.approx(3.5, abs=0.011),
+             what="the plots to end at 3.5 s")
+    i = int(np.searchsorted(app.rollout.time, 3.5))
+    dist = app.rollout.com[i, 0] - app.rollout.com[0, 0]
+    assert f"| distance (COM) | {dist:.2f} m |" in app.panels.metrics_md.content
+    page.get_by_role("button", name="Back", exact=True).click()
+    wait_for(lambda: app.playback.t == pytest.approx(3.49), what="one sample back")
+    page.get_by_role("button", name="Step", exact=True).click()
+    wait_for(lambda: app.playback.t == pytest.approx(3.5), what="one sample forward")
+    open_tab(page, "Plots")
+    time.sleep(1.0)
+    docs_shot(page, "timeline_scrubbed")
+    # a time not simulated yet is refused with a one-line reason, the clock stays
+    app.notes.clear()
+    assert not app.handle_input(None, app.seek, 1e9)
+    assert app.playback.t == pytest.approx(3.5)
+    # a run that does not fall: jumping to the fall is refused
+    if app.rollout.status == "done":
+        page.get_by_role("button", name="Jump to the fall").click()
+        wait_for(lambda: any("does not fall" in b for _, _, b in app.notes), what="the refusal")
+    open_tab(page, "Tune")
+
+
+def test_push_from_the_page(page, tuner, fresh):
+    """A push set in the page re-simulates the run; the summary says whether it recovers."""
+    server, app = tuner
+    wait_for(lambda: app.final, 60, "the full run")
+    open_tab(page, "Push")
+    type_number(page.get_by_label("Force (N)"), 400)
+    type_number(page.get_by_label("Start (s)"), 1.5)
+    wait_for(lambda: app.push_form["force"] == 400.0 and app.push_form["start"] == 1.5, what="the push form")
+    gen0 = app.state.generation
+    page.get_by_role("button", name="Push at the start time").click()
+    wait_for(lambda: app.state.push is not None and app.state.generation > gen0, what="the push applied")
+    assert app.state.push.force == 400.0 and app.state.push.body == "torso"
+    wait_for(lambda: app.final and app.full is not None and app.full.push_result is not None, 120, "the pushed run")
+    assert app.full.push_result["fell"] and app.full.push_result["t_fall"] > 1.5
+    wait_for(lambda: "Falls at t =" in page.locator("body").inner_text(), what="the push result on the page")
+    assert "400 N on the torso at 0 deg, t = 1.5 to 1.7 s" in page.locator("body").inner_text()
+    # jump to the fall: the pose there, the message of the fall
+    page.get_by_role("button", name="Jump to the fall").click()
+    wait_for(lambda: app.playback.t == pytest.approx(app.rollout.t_sim), what="the jump to the fall")
+    assert f"t = {app.rollout.t_sim:.2f} s" in page.locator("body").inner_text()  # the summary's fall time
+    wait_for(lambda: "Fell at t =" in page.locator("body").inner_text(), what="the fall message")
+    time.sleep(1.0)
+    docs_shot(page, "push_fell")
+    # a small push: the gait goes on, and the page says after how many strides it is back
+    type_number(page.get_by_label("Force (N)"), 20)
+    type_number(page.get_by_label("Direction (deg)"), 180)
+    type_number(page.get_by_label("Push duration (s)"), 0.1)
+    wait_for(lambda: app.push_form["force"] == 20.0 and app.push_form["duration"] == 0.1, what="the form")
+    page.get_by_role("button", name="Push at the start time").click()
+    wait_for(lambda: app.state.push is not None and app.state.push.force == 20.0, what="the small push")
+    wait_for(lambda: app.final and app.full is not None and app.full.push_result is not None, 120, "the pushed run")
+    res = app.full.push_result
+    if res["fell"]:  # walk_fwd is fragile: 15 N for 0.1 s on the torso already makes it fall 26 s later
+        want = f"Falls at t = {res['t_fall']:.2f} s, {res['after_push_s']:.2f} s after the push started."
+    else:
+        want = "Recovers" if res["recovery_strides"] is not None else "Survives the push"
+    wait_for(lambda: want in page.locator("body").inner_text(), what="the push result text")
+    docs_shot(page, "push_small")
+    page.get_by_role("button", name="Remove the push").click()
+    wait_for(lambda: app.state.push is None, what="the push removed")
+    open_tab(page, "Tune")
+
+
+def test_plot_any_channel(page, tuner, fresh):
+    """Pick a signal and a muscle/joint in the page: the chart shows the record's values (both legs,
+    told apart by colour and dash), over the chosen window, at a readable size in a 1400x900 page."""
+    from reflexcore.names import MUSCLES
+
+    server, app = tuner
+    wait_for(lambda: app.final, 60, "the full run")
+    open_tab(page, "Plots")
+    type_number(page.get_by_label("Window (s)"), 3)
+    wait_for(lambda: app.panels.plots.window_s == 3.0, what="the window")
+    page.get_by_label("Signal").first.click()
+    page.get_by_role("option", name="force", exact=True).click()
+    wait_for(lambda: app.panels.plots.channel[0][0] == "force", what="the signal")
+    page.get_by_label("Which").first.click()
+    page.get_by_role("option", name="GAS", exact=True).click()
+    wait_for(lambda: app.panels.plots.channel[0] == ["force", "GAS"], what="the muscle")
+    app.seek(6.0)
+    plot = app.panels.plots.channel_plots[0]
+    wait_for(lambda: len(plot.data[0]) and plot.data[0][-1] == pytest.approx(6.0, abs=0.011), what="the chart at 6 s")
+    t, right, left = plot.data
+    assert t[0] == pytest.approx(3.0, abs=0.011)
+    i = np.searchsorted(app.rollout.time, t)
+    assert np.allclose(right, app.rollout.force[i, MUSCLES.index("gastroc_r")])
+    assert np.allclose(left, app.rollout.force[i, MUSCLES.index("gastroc_l")])
+    assert [s["stroke"] for s in plot.series[1:]] == ["#1f77b4", "#e6550d"]
+    assert "force · GAS (F/F_max)" == plot.title
+    # readable: each chart at least 340 x 250 px in a 1400 x 900 page
+    sizes = page.evaluate("""() => [...document.querySelectorAll('.uplot canvas')].map(c => {
+        const r = c.getBoundingClientRect(); return [r.width, r.height]; }).filter(s => s[0] > 0)""")
+    assert sizes and all(w >= 340 and h >= 250 for w, h in sizes), sizes
+    page.locator(".uplot").nth(0).scroll_into_view_if_needed()
+    page.mouse.wheel(0, 0)
+    page.evaluate("() => document.querySelectorAll('.uplot')[0].scrollIntoView({block: 'start'})")
+    time.sleep(1.0)
+    docs_shot(page, "plots_any_channel")
+    # A/B: pin this run, change a parameter, both drawn
+    page.get_by_role("button", name="Pin this run as B (compare)").click()
+    wait_for(lambda: "B (pinned, walk_fwd)" in page.locator("body").inner_text(), what="B pinned")
+    app.set_param("c.GAS", 0.2)
+    wait_for(lambda: app.final and len(plot.series) == 5, 60, "the A/B chart")
+    app.seek(min(2.5, app._recorded_end()))  # the restart rewound playback to t = 0: show both up to here
+    wait_for(lambda: len(plot.data) == 5 and len(plot.data[0]) > 10, what="A and B data")
+    assert not np.allclose(plot.data[1], plot.data[3], equal_nan=True)
+    page.get_by_role("button", name="Remove B").click()
+    wait_for(lambda: len(plot.series) == 3 and "B (pinned" not in page.locator("body").inner_text(), what="B removed")
+    app.reset_all()
+    app.panels.plots.set_channel(0, "signal", "activation")
+    app.panels.plots.set_channel(0, "which", "SOL")
+    open_tab(page, "Tune")
+
+
+def test_changes_undo_redo_and_objective_in_the_page(page, tuner, fresh):
+    server, app = tuner
+    open_tab(page, "Tune")
+    expand(page, "GLU · gluteus")
+    type_number(slider_input(page, app, "c.GLU"), 0.33)
+    wait_for(lambda: app.state.value("c.GLU") == 0.33, what="the edit")
+    expand(page, "Changes from the preset")
+    wait_for(lambda: "| c.GLU |" in app.panels.changes_md.content, what="the change listed")
+    wait_for(lambda: "c.GLU" in page.locator("body").inner_text() and "0.33" in page.locator("body").inner_text(),
+             what="the change list on the page")
+    # objective: t_max 12 s, and the Optimise tab warns that its 10 s duration is shorter
+    expand(page, "Objective")
+    type_number(page.get_by_label("t_max (s)"), 12)
+    wait_for(lambda: app.state.objective.t_max == 12.0, what="the objective edit")
+    wait_for(lambda: app.final and app.full is not None and app.full.horizon == 12.0, 60, "the 12 s run")
+    assert "objective.t_max" in app.panels.changes_md.content
+    docs_shot(page, "changes_and_objective")
+    open_tab(page, "Optimise")
+    type_number(page.get_by_label("Duration (s)", exact=True), 5)
+    wait_for(lambda: "shorter than the objective's t_max (12 s)" in page.locator("body").inner_text(), what="warning")
+    type_number(page.get_by_label("Duration (s)", exact=True), 10)
+    open_tab(page, "Tune")
+    page.get_by_role("button", name="Undo", exact=True).click()
+    wait_for(lambda: app.state.objective.t_max == 30.0, what="undo of t_max")
+    page.get_by_role("button", name="Undo", exact=True).click()
+    wait_for(lambda: app.state.value("c.GLU") != 0.33 and not app.state.dirty, what="undo of c.GLU")
+    wait_for(lambda: float(slider_thumb(page, app, "c.GLU").get_attribute("aria-valuenow")) == app.state.value("c.GLU"),
+             what="the slider to follow the undo")
+    page.get_by_role("button", name="Redo", exact=True).click()
+    wait_for(lambda: app.state.value("c.GLU") == 0.33, what="redo")
+    expand(page, "Objective")
+    expand(page, "Changes from the preset")
+    expand(page, "GLU · gluteus")
+    app.reset_all()
+
+
+def test_gait_cycle_chart_and_robustness(page, tuner, fresh):
+    """The mean cycle against the human curves with R (the numbers of reflexcore.summary), and the
+    largest push the gait survives, found in the background."""
+    server, app = tuner
+    wait_for(lambda: app.final and app.panels.cycle.data is not None, 90, "the full run's cycle chart")
+    open_tab(page, "Plots")
+    expand(page, "Gait cycle vs human")
+    page.get_by_label("Curve").first.click()
+    page.get_by_role("option", name="hip", exact=True).click()
+    wait_for(lambda: app.panels.cycle.curve == "hip", what="the hip curve")
+    R = app.full.data["R_hip"]
+    wait_for(lambda: f"R = {R:.2f}" in page.locator("body").inner_text(), what="R on the page")
+    page.evaluate("() => [...document.querySelectorAll('.uplot')].pop().scrollIntoView({block: 'center'})")
+    time.sleep(1.0)
+    docs_shot(page, "gait_cycle_vs_human")
+    expand(page, "Gait cycle vs human")
+    open_tab(page, "Push")
+    page.get_by_role("button", name="Find the largest push it survives").click()
+    wait_for(lambda: app.robustness is not None and app.robustness.done, 400, "the bisection")
+    res = app.robustness
+    assert set(res.survived) == {"forward", "backward"}
+    for k in ("forward", "backward"):
+        assert res.fell[k] is None or res.fell[k] - res.survived[k] <= 5.0 + 1e-9
+    wait_for(lambda: "Largest push survived" in page.locator("body").inner_text(), what="the readout")
+    page.get_by_text("Largest push survived").scroll_into_view_if_needed()
+    time.sleep(0.5)
+    docs_shot(page, "robustness")
     open_tab(page, "Tune")

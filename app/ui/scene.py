@@ -16,7 +16,7 @@ import viser
 from reflexcore.model import CONTACT_SPHERES, coords_to_qpos, ground_corrected, layout, load_model
 from reflexcore.names import MUSCLES
 
-GRF_SCALE = 0.6          # m of arrow per body weight
+GRF_SCALE = 0.35         # m of arrow per body weight (a running peak of ~3 BW stays in view)
 GRF_MIN_BW = 0.01        # arrows shorter than this (in BW) are hidden
 MARK_RANGE = 12          # distance labels drawn from pelvis - 12 m to pelvis + 12 m
 GROUND_EXTENT = (-150.0, 250.0)  # m: ground grid and metre ticks along x
