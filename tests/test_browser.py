@@ -156,6 +156,7 @@ def test_page_loads_with_71_bounded_sliders(page, tuner, fresh, screenshots_dir)
     # the preview summary is the server's own text for the loaded preset's run
     assert re.search(r"Preview \(10 s\): (falls at t = |simulation diverged|walks at|runs at|hops at|stands|moves irregularly|survives)", body)
     assert "matches preset" in body
+    assert f"Physics: {app.state.preset.physics.label}" in body   # the physics the preset was found on
     time.sleep(0.5)
     page.screenshot(path=str(screenshots_dir / "01_loaded.png"))
 

@@ -539,7 +539,8 @@ class TunerApp:
         if push is not None:
             res = self.full.push_result if self.full is not None else None
             lines.append(f"**Push:** {push.text()}" + (f" · {recovery_text(push, res)}" if res else " · *simulating…*"))
-        return "  \n".join(lines) or "*simulating…*"
+        lines.append(f"<small>Physics: {self.state.preset.physics.label}</small>")
+        return "  \n".join(lines)
 
     def metrics_markdown(self, t: float, i: int | None) -> str:
         s = self.full or self.preview
