@@ -25,7 +25,7 @@ from reflexcore.optimize import backends, checkpoint as ckpt_mod
 from reflexcore.pathway import LOWER, UPPER
 from reflexcore.preset import load_preset, save_preset
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 # Kill/stop/resume reference: popsize 8, 0.5 s simulations, one thread (one batch of 8 per generation).
 REF = dict(popsize=8, duration=0.5, seed=3, workers=1)
 N_REF = 6
@@ -575,10 +575,17 @@ def test_cli_bad_checkpoints_and_scheduler(tmp_path, capsys, monkeypatch):
     assert cli(["initial_mean", "--checkpoint", str(bad), "--resume"]) == 2
     assert "corrupt or not a reflexgait checkpoint" in capsys.readouterr().err
     ck = tmp_path / "m.ckpt"
-    optimize(load_preset("initial_mean"), OptimizeSettings(generations=1, popsize=4, duration=0.5, seed=1), checkpoint=ck)
+    assert cli(["initial_mean", "--checkpoint", str(ck), "--generations", "1", "--popsize", "4", "--duration", "0.5",
+                "--seed", "1", "--workers", "1"]) == 0
+    capsys.readouterr()
     assert cli(["initial_mean", "--checkpoint", str(ck), "--resume", "--popsize", "4", "--duration", "0.5",
                 "--seed", "2"]) == 2
     assert "made with seed 1, this run has seed 2" in capsys.readouterr().err
+    # the same run on other physics (the preset's own, not the paper's) is another search
+    assert cli(["initial_mean", "--checkpoint", str(ck), "--resume", "--popsize", "4", "--duration", "0.5",
+                "--seed", "1", "--contact", "mujoco"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "physics (contact, activation, start) differs" in err[0], err
     monkeypatch.setattr(backends, "SCHEDULER_TIMEOUT", 1.0)
     with socket.socket() as sk:
         sk.bind(("127.0.0.1", 0))
