@@ -1,6 +1,6 @@
 """Hyfydy `muscle_force_m2012fast` muscle (Millard 2013 damped equilibrium, elastic tendon) and activation.
 
-Curves (PAPER.md section 2, Hyfydy manual): normalised fibre length l = L/l_opt, normalised fibre
+Curves (the paper's Methods and the Hyfydy manual): normalised fibre length l = L/l_opt, normalised fibre
 velocity v = (dL/dt)/(v_max l_opt) with v_max = 10 /s (v < 0 shortening), tendon strain
 e = (l_t - l_s)/l_s.
 

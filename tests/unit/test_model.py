@@ -12,7 +12,7 @@ from reflexcore.model import (CONTACT_SPHERES, coords_to_qpos, ground_corrected,
 from reflexcore.names import COORDS, MUSCLES
 from reflexcore.paths import model_path
 
-# H0918_MODEL.md section 4, V3 table (right leg): L_MT at q = 0 (m), moment arms r_hip, r_knee, r_ankle (m)
+# Reference data of SCONE's H0918v3, V3 variant (right leg): L_MT at q = 0 (m), moment arms r_hip, r_knee, r_ankle (m)
 V3_TABLE = {
     "hamstrings": (0.4047, -0.0574, -0.0292, 0.0), "bifemsh": (0.2294, 0.0, -0.0245, 0.0),
     "glut_max": (0.2095, -0.0557, 0.0, 0.0), "iliopsoas": (0.2646, 0.0356, 0.0, 0.0),
@@ -20,7 +20,7 @@ V3_TABLE = {
     "gastroc": (0.4504, 0.0, -0.0204, -0.0431), "soleus": (0.2906, 0.0, 0.0, -0.0418),
     "tib_ant": (0.3038, 0.0, 0.0, 0.0460),
 }
-# H0918_MODEL.md section 4: Fmax, l_opt, l_slack, pennation (rad)
+# Reference data of SCONE's H0918v3 (its .osim): Fmax, l_opt, l_slack, pennation (rad)
 V3_MUSCLE = {
     "hamstrings": (2594, 0.0976, 0.319, 0.2025), "bifemsh": (804, 0.1103, 0.095, 0.2147),
     "glut_max": (1944, 0.1569, 0.111, 0.3822), "iliopsoas": (2186, 0.1066, 0.152, 0.2496),
@@ -73,7 +73,7 @@ def test_muscle_params_from_model(model):
 
 @pytest.mark.parametrize("side", ["r", "l"])
 def test_lengths_and_moment_arms_at_zero_pose(model, side):
-    """L_MT and moment arms -dL/dq at q = 0 equal the H0918_MODEL.md table to 1 mm (both legs)."""
+    """L_MT and moment arms -dL/dq at q = 0 equal the V3 reference table to 1 mm (both legs)."""
     coords = np.zeros(9)
     coords[COORDS.index("pelvis_ty")] = 1.0
     d = forward(model, coords)

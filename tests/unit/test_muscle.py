@@ -8,7 +8,7 @@ from scipy.integrate import quad
 
 from reflexcore import muscle as m
 
-# Test fixture only (cross-check values): H0918_MODEL.md section 4, table V3 (right leg).
+# Test fixture only (cross-check values): SCONE H0918v3 reference data, V3 variant (right leg).
 # name: (Fmax N, l_opt m, l_slack m, pennation rad, L_MT at q=0 m). The product reads the MJCF.
 V3 = {
     "hamstrings_r": (2594, 0.0976, 0.319, 0.2025, 0.4047),
@@ -27,7 +27,7 @@ P = m.MuscleParams(NAMES, TAB[:, 0], TAB[:, 1], TAB[:, 2], TAB[:, 3])
 L0 = TAB[:, 4]
 
 
-# ---- independent hand-written formulas (PAPER.md section 2) -------------------------------------
+# ---- independent hand-written formulas (the paper's Methods) -------------------------------------
 def ref_fl(l):
     l = np.asarray(l, float)
     d = l - 1

@@ -100,7 +100,7 @@ def test_soak(tmp_path):
         report = dict(duration_s=DURATION_S, warmup_s=warm_s, rss_warm_mib=warm, rss_end_mib=round(end, 1),
                       growth=round(end / warm - 1.0, 4), messages_sent=sum(sent), generations=gens,
                       refused=app.guard.refused, frames=app.frames, samples=samples)
-        out = Path(__file__).resolve().parent.parent / "artifacts"
+        out = Path(__file__).resolve().parents[2] / "artifacts"
         out.mkdir(exist_ok=True)
         (out / "soak.json").write_text(json.dumps(report, indent=1))
         print(f"\nsoak: {DURATION_S:g} s, {sum(sent)} slider messages, {gens} generations, RSS after warm-up "

@@ -466,7 +466,7 @@ def test_every_icon_the_panels_use_exists():
     import viser
     import viser._icons as icons
 
-    ui = Path(__file__).resolve().parent.parent / "app" / "ui"
+    ui = Path(__file__).resolve().parents[2] / "app" / "ui"
     names = set(re.findall(r"viser\.Icon\.(\w+)", "".join(p.read_text() for p in ui.glob("*.py"))))
     assert len(names) > 10
     for n in sorted(names):

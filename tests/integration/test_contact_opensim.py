@@ -19,7 +19,7 @@ import pytest
 from reflexcore.contact import ContactParams, sphere_force
 from reflexcore.model import contact_params
 
-OSIM = Path(__file__).parents[1] / "models/source/H0918v3.osim"
+OSIM = Path(__file__).parents[2] / "models/source/H0918v3.osim"
 RTOL, ATOL = 1e-3, 1e-6  # relative agreement; absolute floor (N) for forces that are ~0
 DEPTHS = np.linspace(0.0, 0.010, 5)            # m
 RATES = np.linspace(-0.5, 0.5, 5)              # m/s, > 0 going deeper
