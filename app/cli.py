@@ -91,26 +91,9 @@ def run_simulate(args) -> int:
             write_csv(r, tmp)
     if rrd_path:
         with atomic_output("--rrd", rrd_path) as tmp:
+            from .rerun_log import rrd_bytes
             tmp.write_bytes(rrd_bytes(r, preset.name))
     return 0
-
-
-def rrd_bytes(r, name: str) -> bytes:
-    """A Rerun recording of rollout r (app.rerun_log's signals and blueprint) as .rrd bytes.
-
-    Built in memory and written by the caller: Rerun's own file sink blocks forever when its write
-    fails (a full disk), and this way a failed write is an ordinary OSError."""
-    import rerun as rr
-
-    from .rerun_log import blueprint, log_rollout
-    rec = rr.RecordingStream(name)
-    stream = rec.binary_stream()
-    rec.send_blueprint(blueprint())
-    log_rollout(rec, r)
-    rec.flush()
-    data = stream.read(flush=True)
-    rec.disconnect()
-    return data or b""
 
 
 # --- bench --------------------------------------------------------------------------------------

@@ -105,13 +105,26 @@ def log_rollout(rec: rr.RecordingStream, r: Rollout) -> None:
     _send(rec, "com/y", t, r.com[:, 1])
 
 
-def write_rrd(r: Rollout, path: str | Path, name: str = "reflexgait") -> Path:
-    """Save a Rerun .rrd file of rollout r with the default blueprint."""
-    path = Path(path)
+def rrd_bytes(r: Rollout, name: str = "reflexgait") -> bytes:
+    """The .rrd recording of rollout r (signals, 3D model, default blueprint), built in memory.
+
+    Rerun's own file sink blocks forever when its write fails (a full disk); built here, a failed
+    write is the caller's ordinary OSError."""
     rec = rr.RecordingStream(name)
-    rec.save(str(path), default_blueprint=blueprint())
+    stream = rec.binary_stream()
+    rec.send_blueprint(blueprint())
     log_rollout(rec, r)
     log_model(rec, r)
     rec.flush()
+    data = stream.read(flush=True)
     rec.disconnect()
+    return data or b""
+
+
+def write_rrd(r: Rollout, path: str | Path, name: str = "reflexgait") -> Path:
+    """Save a Rerun .rrd file of rollout r atomically (temporary file, then rename)."""
+    from reflexcore.atomic import atomic_write
+
+    path = Path(path)
+    atomic_write(path, rrd_bytes(r, name))
     return path

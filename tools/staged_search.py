@@ -11,6 +11,9 @@ import re
 import shlex
 import sys
 
+from app.physics_args import add_physics_options, physics_of
+from reflexcore.physics import FIELDS as PHYSICS_FIELDS
+from reflexcore.physics import PAPER
 from reflexcore.preset import PresetError, load_preset
 from reflexcore.search import SearchPlan, run_search
 
@@ -72,13 +75,14 @@ def main(argv=None) -> int:
     ap.add_argument("--stride-criterion", action="store_true",
                     help="stage criteria test the velocity over whole strides (gait analysis, as `reflexgait simulate`) "
                          "instead of d / t_max")
+    add_physics_options(ap, "default: the paper's, hunt_crossley / hyfydy / controller, whatever the preset's")
     a = ap.parse_args(argv)
     try:
-        start = load_preset(a.preset)
+        start = dataclasses.replace(load_preset(a.preset), physics=physics_of(a, PAPER))  # a new search
         stages = [float(x) for x in a.stages.split(",")]
     except (PresetError, ValueError) as e:
         ap.error(str(e))
-    fields = {k: v for k, v in vars(a).items() if k not in ("preset", "out", "workdir", "stages")}
+    fields = {k: v for k, v in vars(a).items() if k not in ("preset", "out", "workdir", "stages", *PHYSICS_FIELDS)}
     plan = SearchPlan(stages=stages, **fields)
     try:
         plan.validate(start)
