@@ -144,14 +144,18 @@ class BatchSimulator:
         if len(lay.segment_body) != kernel.N_SEG:
             raise RuntimeError("kernel.N_SEG must equal len(model.SEGMENTS)")
         self._idx = np.concatenate([[lay.root_body], lay.grf_adr, lay.segment_body, lay.qpos_adr]).astype(np.int64)
-        # Hunt-Crossley tables (bound for the mujoco contact too: the kernel's signature is one)
+        # Hunt-Crossley tables. The kernel has one signature, so MuJoCo's contact gets zero arrays of the
+        # same shapes instead of bound outputs (each bound output is copied out after every step).
         m = self.model
         self.contact = contact_params(m)
         self._ctab = np.append(self.contact.table(), self.contact.radius)
         self._chain, self._hinge = sphere_chains(m)
         self._m_csr = csr_table(m)
-        self.geom_xpos, self.xanchor, self.xaxis = b.bind("geom_xpos"), b.bind("xanchor"), b.bind("xaxis")
-        self.Mcsr, self.qacc = b.bind("M"), b.bind("qacc")
+        shapes = {"geom_xpos": (m.ngeom, 3), "xanchor": (m.njnt, 3), "xaxis": (m.njnt, 3), "M": (m.nM,),
+                  "qacc": (m.nv,)}
+        out = {k: b.bind(k) if physics.contact == "hunt_crossley" else np.zeros((nsim, *v)) for k, v in shapes.items()}
+        self.geom_xpos, self.xanchor, self.xaxis = out["geom_xpos"], out["xanchor"], out["xaxis"]
+        self.Mcsr, self.qacc = out["M"], out["qacc"]
         self.cforce = np.zeros((nsim, len(lay.sphere_geom), 2))
         self.qfrc_contact = np.zeros((nsim, m.nv))
         self._work = work_array(m.nv)

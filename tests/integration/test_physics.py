@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from reflexcore.physics import LEGACY, PAPER, Physics, PhysicsError
-from reflexcore.preset import PresetError, dumps_preset, load_preset, loads_preset
+from reflexcore.preset import PresetError, dumps_preset, load_preset, loads_preset, preset_path
 
 
 def preset_text(physics_table: str) -> str:
@@ -21,7 +21,7 @@ def preset_text(physics_table: str) -> str:
 
 def test_shipped_presets_name_the_physics_they_were_found_on():
     assert load_preset("walk_fwd").physics == LEGACY
-    assert "[physics]" in (load_preset.__globals__["preset_path"]("walk_fwd")).read_text()
+    assert "[physics]" in preset_path("walk_fwd").read_text()
 
 
 def test_physics_round_trips_and_defaults():
