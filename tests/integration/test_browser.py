@@ -653,8 +653,10 @@ def test_plot_any_channel(page, tuner, fresh):
     # A/B: pin this run, change a parameter, both drawn
     page.get_by_role("button", name="Pin this run as B (compare)").click()
     wait_for(lambda: "B (pinned, walk_fwd)" in page.locator("body").inner_text(), what="B pinned")
+    pinned = app.rollout
     app.set_param("c.GAS", 0.2)
-    wait_for(lambda: app.final and len(plot.series) == 5, 60, "the A/B chart")
+    # the new run's own final record, not the pinned run's (app.final is still True until the restart)
+    wait_for(lambda: app.final and app.rollout is not pinned and len(plot.series) == 5, 60, "the A/B chart")
     app.seek(min(2.5, app._recorded_end()))  # the restart rewound playback to t = 0: show both up to here
     wait_for(lambda: len(plot.data) == 5 and len(plot.data[0]) > 10, what="A and B data")
     assert not np.allclose(plot.data[1], plot.data[3], equal_nan=True)
