@@ -53,6 +53,22 @@ def bare_us_per_step(preset: Preset, timestep: float, steps: int, repeats: int) 
     return best
 
 
+def tendon_us_per_step(preset: Preset, timestep: float, calls: int = 2000, repeats: int = 5) -> float:
+    """MuJoCo's spatial-tendon stage alone (mj_tendon: 18 muscle paths, their wrapping and Jacobians),
+    us per call at the preset's initial pose: the part of the bare step no contact model changes."""
+    sim = BatchSimulator(1, timestep=timestep, nthread=1, physics=preset.physics)
+    sim.reset(preset.params, preset.qpos_si(), preset.qvel_si(), t_end=timestep * 2, record_dt=None)
+    model, d = sim.model, sim.batch.get_data(0)
+    mujoco.mj_forward(model, d)
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            mujoco.mj_tendon(model, d)
+        best = min(best, (time.perf_counter() - t0) / calls * 1e6)
+    return best
+
+
 def full_us_per_step(preset: Preset, timestep: float, steps: int, repeats: int) -> float:
     """Wall time (us) per step of one simulation with muscles and controller on."""
     sim = BatchSimulator(1, timestep=timestep, nthread=1, physics=preset.physics)
@@ -121,6 +137,7 @@ def bench_physics(preset: Preset, *, timestep: float, batch_size: int, threads: 
         preset.params, preset.qpos_si(), preset.qvel_si(), t_end=0.01, record_dt=None)
     say(f"{tag}: bare MuJoCo step")
     bare = bare_us_per_step(preset, timestep, steps, repeats)
+    tendon = tendon_us_per_step(preset, timestep)
     say(f"{tag}: one simulation, muscles on")
     full = full_us_per_step(preset, timestep, steps, repeats)
     threads = min(threads, batch_size)
@@ -133,6 +150,8 @@ def bench_physics(preset: Preset, *, timestep: float, batch_size: int, threads: 
         "steps_per_timing": steps,
         "bare_us_per_step": round(bare, 3),
         "full_us_per_step": round(full, 3),
+        "tendon_us_per_step": round(tendon, 3),
+        "tendon_share_of_bare": round(tendon / bare, 3),
         "batch_size": batch_size,
         "batch_threads": threads,
         "batch_us_per_sim_step": round(batch_us, 3),

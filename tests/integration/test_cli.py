@@ -103,9 +103,10 @@ def test_bench_json(tmp_path):
     assert set(res["contacts"]) == {"mujoco", "hunt_crossley"}
     for contact, b in res["contacts"].items():
         assert b["physics"]["contact"] == contact
-        for key in ("bare_us_per_step", "full_us_per_step", "batch_size", "batch_threads",
+        for key in ("bare_us_per_step", "full_us_per_step", "tendon_us_per_step", "batch_size", "batch_threads",
                     "batch_us_per_sim_step", "realtime_factor_per_core"):
             assert key in b and b[key] > 0
+        assert b["tendon_share_of_bare"] == pytest.approx(b["tendon_us_per_step"] / b["bare_us_per_step"], rel=0.01)
         assert b["batch_size"] == 4
         assert b["realtime_factor_per_core"] == pytest.approx(  # bench rounds it to 2 decimals
             res["timestep"] / (b["batch_us_per_sim_step"] * b["batch_threads"] * 1e-6), rel=0.02, abs=0.005)
