@@ -119,6 +119,7 @@ class Panels:
             return set_content
         events.subscribe("settings", self.sync)
         events.subscribe("dirty", content(self.dirty_md))
+        events.subscribe("dirty", lambda _text: self._show_preset())
 
         def changes(table: str, depth: tuple[int, int]) -> None:
             with self.server.atomic():
@@ -181,9 +182,9 @@ class Panels:
     def _build_presets(self) -> None:
         gui, app = self.server.gui, self.app
         with gui.add_folder("Preset", expand_by_default=True):
-            names = app.preset_names()
-            self.preset_dd = gui.add_dropdown("Preset", names, initial_value=app.preset_key
-                                              if app.preset_key in names else names[0])
+            options, value = preset_choices(app.preset_names(), app.preset_key, app.is_dirty())
+            self.preset_dd = gui.add_dropdown("Preset", options, initial_value=value,
+                                              hint="choose the loaded preset again to reset to it (undoable)")
             self.dirty_md = gui.add_markdown("")
             # asked before a switch would drop unsaved changes
             self.confirm_md = gui.add_markdown("", visible=False)
@@ -199,8 +200,8 @@ class Panels:
             self.export_btn = gui.add_button("Export preset (.toml)", icon=viser.Icon.DOWNLOAD)
             self.import_btn = gui.add_upload_button("Import preset (.toml)", icon=viser.Icon.UPLOAD,
                                                     mime_type=".toml,text/plain,application/toml")
-        self._guard(self.preset_dd, self._choose_preset, lambda: app.preset_key,
-                    lambda v: check_choice(v, app.preset_names(), "preset"))
+        self._guard(self.preset_dd, self._choose_preset, self._preset_value,
+                    lambda v: check_choice(v, self.preset_dd.options, "preset"))
         self._button(self.confirm_btn, lambda c: self._confirm_preset(True))
         self._button(self.keep_btn, lambda c: self._confirm_preset(False))
         self._button(self.reset_all_btn, lambda c: app.reset_all())
@@ -218,14 +219,33 @@ class Panels:
             app.handle_input(event.client, lambda _v: app.import_preset(f.name, f.content), None)
 
     def _choose_preset(self, name: str) -> None:
-        """Load the chosen preset, or ask first when that would drop unsaved changes."""
+        """The loaded preset chosen again: reset to it (undoable). Another preset: load it, or ask
+        first when that would drop unsaved changes. The '(modified)' entry: nothing to do."""
         app = self.app
-        if not app.is_dirty() or name == app.preset_key:
+        if name == self._preset_value() and app.is_dirty():
+            return
+        if name == app.preset_key:
+            self._ask(None)
+            app.reload_preset()
+            return
+        if not app.is_dirty():
             self._ask(None)
             app.load_preset_name(name)
             return
         self._ask(name)
-        restore(self.preset_dd, app.preset_key)  # the dropdown shows what is loaded until confirmed
+        restore(self.preset_dd, self._preset_value())  # the dropdown shows what is loaded until confirmed
+
+    def _preset_value(self) -> str:
+        return preset_choices(self.app.preset_names(), self.app.preset_key, self.app.is_dirty())[1]
+
+    def _show_preset(self) -> None:
+        """The dropdown's entries and value for the loaded preset and whether it was modified."""
+        options, value = preset_choices(self.app.preset_names(), self.app.preset_key, self.app.is_dirty())
+        with self.server.atomic():
+            if tuple(self.preset_dd.options) != options:
+                self.preset_dd.options = options
+            if self.preset_dd.value != value:
+                self.preset_dd.value = value
 
     def _confirm_preset(self, discard: bool) -> None:
         name, self._pending_preset = self._pending_preset, None
@@ -400,11 +420,7 @@ class Panels:
                 h.value = float(app.position(c))
             for c, h in self.vel.items():
                 h.value = float(app.velocity(c))
-            names = app.preset_names()
-            if tuple(self.preset_dd.options) != tuple(names):
-                self.preset_dd.options = names
-            if app.preset_key in names:
-                self.preset_dd.value = app.preset_key
+            self._show_preset()
             self.export_name.value = app.name()
             self.time_slider.max = float(app.t_max())
             for k, h in self.obj.items():
@@ -431,6 +447,21 @@ class Panels:
             except Exception:  # noqa: BLE001 - best effort
                 pass
         return n
+
+
+def preset_choices(names: list[str], key: str, dirty: bool) -> tuple[tuple[str, ...], str]:
+    """(dropdown entries, shown value) for the loaded preset `key`. While the settings differ from
+    it, the dropdown shows an extra entry '<key> (modified)', so that choosing `key` itself is a
+    change the browser sends (choosing the entry already shown sends nothing) and resets to it."""
+    options = list(names) if key in names else [*names, key]
+    if not dirty:
+        return tuple(options), key
+    label = modified_label(key)
+    return (label, *options), label
+
+
+def modified_label(key: str) -> str:
+    return f"{key} (modified)"
 
 
 def restore(handle, value: Any) -> None:

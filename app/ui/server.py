@@ -324,7 +324,16 @@ class TunerApp:
         return self.library.names()
 
     @_locked
+    def reload_preset(self) -> None:
+        """Reset to the loaded preset read again (from its file, so edits there are picked up):
+        parameters, initial state and objective; undoable, so nothing is asked first."""
+        self.state.reset_all(self.library.load(self.preset_key))
+        self.events.emit("settings")
+        self._restart()
+
+    @_locked
     def load_preset_name(self, name: Any) -> None:
+        """Load a preset from the dropdown as a fresh start (its undo history is dropped)."""
         name = check_choice(name, self.library.names(), "preset")
         self.state.load(self.library.load(name))
         self.preset_key = name

@@ -337,11 +337,12 @@ class TunerState:
         self.generation += 1
         return names
 
-    def reset_all(self) -> None:
-        """Back to the loaded preset: parameters, initial state and objective (undoable)."""
+    def reset_all(self, preset: Preset | None = None) -> None:
+        """Back to the loaded preset (or to `preset`, e.g. the same preset read again from its file):
+        parameters, initial state and objective. Undoable: the settings before are one undo step."""
         self._remember("reset")
         undo = self.undo_stack
-        self._load(self.preset)
+        self._load(self.preset if preset is None else preset)
         self.undo_stack = undo
 
     def set_push(self, push: Push | None) -> None:

@@ -217,6 +217,31 @@ def test_switching_presets_resets(page, tuner, fresh, screenshots_dir):
     wait_for(lambda: app.state.preset.name == "walk_fwd", what="walk_fwd back")
 
 
+def test_choosing_the_loaded_preset_again_resets_to_it(page, tuner, fresh):
+    """With unsaved changes the dropdown reads 'walk_fwd (modified)'; choosing walk_fwd resets
+    parameters, initial state and objective to the preset, without asking (Undo brings them back)."""
+    server, app = tuner
+    open_tab(page, "Tune")
+    base = load_preset(presets_dir_of(app) / "walk_fwd.toml")
+    with app.lock:
+        app.set_param("kF.VAS.VAS", 0.9)
+        app.set_position("knee_angle_r", -35.0)
+        app.set_objective("t_max", 12.0)
+    dd = page.get_by_label("Preset").first
+    wait_for(lambda: dd.input_value() == "walk_fwd (modified)", what="the dropdown to say modified")
+    dd.click()
+    page.get_by_role("option", name="walk_fwd", exact=True).click()
+    wait_for(lambda: not app.state.dirty, what="the reset to walk_fwd")
+    assert app.state.preset.name == "walk_fwd" and np.array_equal(app.state.params, base.params)
+    assert app.state.positions == base.init_positions and app.state.objective == base.objective
+    wait_for(lambda: dd.input_value() == "walk_fwd", what="the dropdown to show walk_fwd")
+    assert not page.get_by_role("button", name="Keep editing").is_visible()  # nothing was asked
+    wait_for(lambda: "matches preset walk_fwd" in page.locator("body").inner_text(), what="the clean marker")
+    page.get_by_role("button", name="Undo", exact=True).click()
+    wait_for(lambda: app.state.value("kF.VAS.VAS") == 0.9, what="undo of the reset")
+    assert app.state.positions["knee_angle_r"] == -35.0 and app.state.objective.t_max == 12.0
+
+
 def presets_dir_of(app) -> Path:
     return app.library.folder
 
