@@ -20,7 +20,10 @@ Conventions and thresholds (all module constants):
 - Duty factor: stance time / stride duration per leg, mean over that leg's strides.
 - Phase: where the left heel strike falls within the right stride, 0..1 (circular mean over the
   right strides): ~0.5 alternating, ~0 (or ~1) in-phase.
-- Class: 'fall' if fell; 'stand' if fewer than 2 strides or |v| < 0.1 m/s; 'hop' if in-phase
+- Class: 'fall' if fell; 'too short to classify' if it moves (|v| >= 0.1 m/s) with fewer than
+  MIN_STRIDES (2) strides of either leg in an analysed window shorter than MIN_STRIDES *
+  MAX_STRIDE_S (4 s: the run was too short to show two strides, not a gait without them);
+  'stand' if fewer than 2 strides or |v| < 0.1 m/s; 'hop' if in-phase
   (phase < 0.15 or > 0.85) with flight > 2%; 'walk' if alternating (0.35 <= phase <= 0.65) with
   double support > 0 and flight < 2%; 'run' if alternating with flight > 2% and double support
   < 2%; otherwise 'irregular'.
@@ -43,6 +46,9 @@ PHASE_INPHASE = 0.15  # phase < this or > 1 - this: in-phase
 PHASE_ALTERNATING = (0.35, 0.65)
 FLIGHT_MIN = 0.02  # fraction of the cycle
 DOUBLE_SUPPORT_RUN_MAX = 0.02
+MIN_STRIDES = 2      # strides of one leg in the analysed window needed to classify a gait
+MAX_STRIDE_S = 2.0   # s: the slowest stride expected; a window of MIN_STRIDES of them holds MIN_STRIDES strides
+TOO_SHORT = "too short to classify"
 
 REFERENCE_DIR = Path(__file__).parent / "data" / "gait"
 REFERENCE_FILES = {"walk": "winter_walk.csv", "run": "hamner2013_run.csv"}
@@ -112,6 +118,11 @@ class GaitSummary:
     heel_strikes_l: tuple[float, ...]
 
     @property
+    def n_strides(self) -> int:
+        """Strides of the leg with more of them in the analysed window (what classification counts)."""
+        return max(self.n_strides_r, self.n_strides_l)
+
+    @property
     def analysed_strikes_r(self) -> tuple[float, ...]:
         """Right heel strikes at or after t_start: what cycle_curves should average."""
         return tuple(t for t in self.heel_strikes_r if t >= self.t_start)
@@ -135,12 +146,39 @@ def _mean(xs) -> float:
     return float(np.mean(xs)) if len(xs) else float("nan")
 
 
+def too_short(n_strides: int, velocity: float, window_s: float) -> bool:
+    """Whether a run that moves (|velocity| >= STAND_SPEED, m/s) saw fewer than MIN_STRIDES strides
+    only because its analysed window (s, after the skipped transient) is too short to hold them."""
+    return (n_strides < MIN_STRIDES and math.isfinite(velocity) and abs(velocity) >= STAND_SPEED
+            and window_s < MIN_STRIDES * MAX_STRIDE_S)
+
+
+def duration_to_classify(stride_duration: float, skip_fraction: float = 1.0 / 3.0) -> float:
+    """Simulated seconds a run needs so that its analysed window (the run less its first
+    `skip_fraction`) holds MIN_STRIDES strides of one leg wherever the first heel strike falls:
+    MIN_STRIDES + 1 strides of `stride_duration` s (MAX_STRIDE_S when it is unknown), rounded up
+    to whole seconds."""
+    stride = stride_duration if math.isfinite(stride_duration) and stride_duration > 0 else MAX_STRIDE_S
+    return float(math.ceil((MIN_STRIDES + 1) * stride / (1.0 - skip_fraction) - 1e-9))
+
+
+def too_short_text(n_strides: int, stride_duration: float) -> str:
+    """The gait line of a run too short to classify: what it needs and how long a run would do,
+    e.g. 'too short to classify (needs 2 strides of one leg after the first third, saw 1; simulate
+    5 s or more)'."""
+    return (f"{TOO_SHORT} (needs {MIN_STRIDES} strides of one leg after the first third, saw {n_strides}; "
+            f"simulate {duration_to_classify(stride_duration):g} s or more)")
+
+
 def classify(fell: bool, n_strides: int, velocity: float, phase: float, double_support: float,
-             flight: float) -> str:
-    """Gait class from the summary measures (thresholds in the module docstring)."""
+             flight: float, window_s: float = math.inf) -> str:
+    """Gait class from the summary measures (thresholds in the module docstring); window_s is the
+    analysed window's length (s)."""
     if fell:
         return "fall"
-    if n_strides < 2 or not math.isfinite(velocity) or abs(velocity) < STAND_SPEED:
+    if too_short(n_strides, velocity, window_s):
+        return TOO_SHORT
+    if n_strides < MIN_STRIDES or not math.isfinite(velocity) or abs(velocity) < STAND_SPEED:
         return "stand"
     if not math.isfinite(phase):
         return "irregular"
@@ -212,7 +250,7 @@ def analyze(time, coords, grf, com, body_weight: float, fell: bool, *,
 
     n_strides = max(len(strides[0]), len(strides[1]))
     return GaitSummary(
-        gait_class=classify(bool(fell), n_strides, velocity, phase, double_support, flight),
+        gait_class=classify(bool(fell), n_strides, velocity, phase, double_support, flight, t_end - t_start),
         fell=bool(fell), t_start=t_start, t_end=t_end,
         t_cycle_start=float(t[ia]), t_cycle_end=float(t[ib]),
         mean_velocity=velocity, stride_length=stride_length, stride_duration=stride_duration,

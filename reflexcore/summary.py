@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from typing import Mapping
 
 import numpy as np
 
@@ -47,6 +48,9 @@ def summarize(r: Rollout, objective: Objective) -> dict:
         "flight": g.flight,
         "phase_lr": g.phase,
         "n_strides": g.n_strides_r,
+        "strides_analysed": g.n_strides,
+        "strides_needed": gait.MIN_STRIDES,
+        "gait_note": gait.too_short_text(g.n_strides, g.stride_duration) if g.gait_class == gait.TOO_SHORT else None,
         "cost": j,
         "j_vel": j_vel,
         "j_act": j_act,
@@ -66,12 +70,24 @@ def summarize(r: Rollout, objective: Objective) -> dict:
     return {k: _clean(float(v)) if isinstance(v, (float, np.floating)) else v for k, v in out.items()}
 
 
+def too_short_line(s: Mapping) -> str | None:
+    """'moves at 1.12 m/s, too short to classify (needs 2 strides ...)' for a summary whose run was
+    too short to classify (reflexcore.gait.too_short), else None: the CLI and the page both say it so."""
+    if s.get("gait") != gait.TOO_SHORT:
+        return None
+    v = s.get("velocity")
+    vs = f"{v:.2f} m/s" if isinstance(v, (int, float)) and math.isfinite(v) else "? m/s"
+    return f"moves at {vs}, {s.get('gait_note') or gait.TOO_SHORT}"
+
+
 def headline(s: dict) -> str:
     """One line for people: 'falls at t = 3.20 s' or 'walk at 1.18 m/s', with J."""
     if s["diverged"]:
         what = f"diverged at t = {s['t_sim']:.2f} s"
     elif s["fell"]:
         what = f"falls at t = {s['t_sim']:.2f} s"
+    elif too_short_line(s):
+        what = too_short_line(s)
     else:
         v = s["velocity"]
         what = f"{s['gait']} at {v:.2f} m/s" if v is not None else s["gait"]

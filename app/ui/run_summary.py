@@ -5,7 +5,9 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+from reflexcore.gait import TOO_SHORT
 from reflexcore.preset import Objective
+from reflexcore.summary import too_short_line
 
 VERBS = {"walk": "walks", "run": "runs", "hop": "hops"}
 
@@ -34,7 +36,7 @@ class RunSummary:
         if self.status in ("fell", "diverged"):
             return "fall"
         if too_short(self.data):
-            return "too short to classify"
+            return TOO_SHORT
         return self.data.get("gait") or "?"
 
     def get(self, key: str) -> Any:
@@ -46,13 +48,9 @@ class RunSummary:
 
 
 def too_short(data: Mapping) -> bool:
-    """Whether gait analysis called a moving run 'stand' only because it saw fewer than two strides
-    (a short run: the analysis skips its start)."""
-    from reflexcore.gait import STAND_SPEED
-
-    v = data.get("velocity")
-    return (data.get("gait") == "stand" and (data.get("n_strides") or 0) < 2
-            and isinstance(v, (int, float)) and math.isfinite(v) and abs(v) >= STAND_SPEED)
+    """Whether the run was too short to classify (reflexcore.gait.too_short: it moves, but the
+    analysis, which skips the first third, saw fewer strides than it needs)."""
+    return data.get("gait") == TOO_SHORT
 
 
 def describe(status: str, t_end: float, data: Mapping | None, J: float | None = None) -> str:
@@ -67,8 +65,7 @@ def describe(status: str, t_end: float, data: Mapping | None, J: float | None = 
         v = d.get("velocity")
         vs = f"{v:.2f} m/s" if isinstance(v, (int, float)) and math.isfinite(v) else "? m/s"
         if too_short(d):
-            n = d.get("n_strides") or 0
-            s = f"moves at {vs}, too short to classify ({n} stride{'s' if n != 1 else ''} analysed)"
+            s = too_short_line(d)  # the words `reflexgait simulate` prints
             cls = ""
         elif cls in VERBS:
             s = f"{VERBS[cls]} at {vs}"

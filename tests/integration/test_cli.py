@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import subprocess
 import sys
 import tomllib
@@ -38,6 +39,19 @@ def test_simulate_json_summary(simulated):
     v = s["distance"] / max(s["t_sim"], 2.0)
     j_act = s["effort"] / max(abs(s["distance"]), 1e-3)
     assert s["cost"] == pytest.approx(100 * (abs(1 - v / 1.2) + 1 - s["t_sim"] / 2.0) + 1000 * j_act, rel=1e-9)
+
+
+def test_short_run_says_too_short_to_classify_not_stand():
+    """walk_fwd walks, but 3 s leave 2 s after the skipped first third: one stride, no class."""
+    js = json.loads(cli("simulate", "walk_fwd", "--duration", "3", "--json").stdout)
+    assert not js["fell"] and js["velocity"] > 1.0
+    assert js["gait"] == "too short to classify" and js["strides_analysed"] < js["strides_needed"] == 2
+    assert js["gait_note"].startswith("too short to classify (needs 2 strides")
+    line = cli("simulate", "walk_fwd", "--duration", "3").stdout.splitlines()[0]
+    assert "too short to classify" in line and "stand" not in line
+    # the duration it suggests is enough: the same preset then classifies as a walk
+    n = int(re.search(r"simulate (\d+) s or more", js["gait_note"]).group(1))
+    assert json.loads(cli("simulate", "walk_fwd", "--duration", str(n), "--json").stdout)["gait"] == "walk"
 
 
 def test_simulate_is_deterministic(simulated):

@@ -221,8 +221,13 @@ def test_describe_texts():
     assert RS.describe("done", 10, {"gait": "hop", "velocity": -1.39}).startswith("hops at -1.39 m/s")
     assert RS.describe("done", 10, {"gait": "stand", "velocity": 0.01}).startswith("stands (0.01 m/s)")
     assert "irregular" in RS.describe("done", 10, {"gait": "irregular", "velocity": None})
-    short = {"gait": "stand", "velocity": 1.1, "n_strides": 1}
-    assert RS.describe("done", 3.0, short).startswith("moves at 1.10 m/s, too short to classify (1 stride analysed)")
+    from reflexcore.gait import too_short_text
+    from reflexcore.summary import headline
+    short = {"gait": "too short to classify", "velocity": 1.1, "n_strides": 1, "gait_note": too_short_text(1, 1.0)}
+    line = RS.describe("done", 3.0, short)
+    assert line.startswith("moves at 1.10 m/s, too short to classify (needs 2 strides of one leg")
+    # the page's words are the CLI's
+    assert line.split(" · ")[0] == headline(dict(short, diverged=False, fell=False, cost=1.0)).split("  (J")[0]
     assert RS.RunSummary(3.0, dict(short, status="done", t_sim=3.0, cost=1.0)).gait_class == "too short to classify"
     standing = {"gait": "stand", "velocity": 0.01, "n_strides": 0}
     assert RS.describe("done", 10, standing).startswith("stands (0.01 m/s)")

@@ -102,6 +102,21 @@ def test_stand_and_fall():
     assert s.to_dict()["stride_length"] is None  # NaN -> None
 
 
+def test_short_run_is_too_short_to_classify():
+    """A 2.7 s walk leaves 1.8 s after the first third: one stride per leg, fewer than MIN_STRIDES,
+    so no class (and not 'stand'); the suggested duration is enough; standing still stays 'stand'."""
+    s = run(WALK, total_s=2.7)
+    assert s.n_strides < gait.MIN_STRIDES and s.mean_velocity == pytest.approx(1.2)
+    assert s.gait_class == gait.TOO_SHORT
+    assert gait.duration_to_classify(s.stride_duration) == 5.0  # 3 strides of 1 s / (2/3), rounded up
+    assert run(WALK, total_s=gait.duration_to_classify(1.0)).gait_class == "walk"
+    assert run(WALK, total_s=2.7, v=0.05).gait_class == "stand"  # stepping in place: stand, short or not
+    assert gait.too_short_text(1, 1.0) == ("too short to classify (needs 2 strides of one leg after the first "
+                                           "third, saw 1; simulate 5 s or more)")
+    # a long window without strides is not blamed on the duration
+    assert not gait.too_short(0, 1.2, 2 * gait.MIN_STRIDES * gait.MAX_STRIDE_S)
+
+
 def test_irregular():
     # alternating with neither double support nor flight (a 'grounded run' edge case)
     assert run((1000, 500, 500)).gait_class == "irregular"
