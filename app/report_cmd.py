@@ -44,13 +44,25 @@ def cycle_activations(r, strikes, n=51) -> np.ndarray:
                    axis=0).T
 
 
-def figure(name: str, r, s: dict, out: Path) -> Path:
+def cycle_figure(name: str, r, s: dict):
+    """The matplotlib Figure of one run, like the paper's Figs. 2-3: hip, knee, ankle and vertical
+    GRF over the mean right-leg cycle against the human curves, and the muscle activations below.
+    A run without a complete analysed cycle gets one panel saying why, not eight empty ones."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from reflexcore.summary import no_cycle_text
+
     g = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell)
     curves = gait.cycle_curves(r.time, r.coords, r.grf[:, 0, 1], g.analysed_strikes_r, body_weight=r.body_weight)
+    if curves["n_cycles"] == 0:
+        fig, ax = plt.subplots(figsize=(15, 2.2), constrained_layout=True)
+        ax.set_axis_off()
+        ax.text(0.5, 0.62, f"{name}: no gait-cycle figure", ha="center", va="center", fontsize=15, weight="bold")
+        ax.text(0.5, 0.28, no_cycle_text(s, g.t_start, len(g.analysed_strikes_r)), ha="center", va="center",
+                fontsize=11, wrap=True)
+        return fig
     ref = gait.load_reference(s["reference"])
     acts = cycle_activations(r, np.asarray(g.analysed_strikes_r))
     fig, axes = plt.subplots(2, 4, figsize=(15, 6.5), constrained_layout=True)
@@ -72,6 +84,14 @@ def figure(name: str, r, s: dict, out: Path) -> Path:
     v = s["velocity"]
     fig.suptitle(f"{name}: {s['gait']}, {'fell at %.2f s' % s['t_sim'] if s['fell'] else 'no fall in %.0f s' % s['t_sim']}, "
                  f"v = {v:.2f} m/s, {curves['n_cycles']} cycles averaged (right leg)" if v is not None else name)
+    return fig
+
+
+def figure(name: str, r, s: dict, out: Path) -> Path:
+    """Write the cycle figure of one run to OUT/<name>_cycle.png (atomically); returns its path."""
+    import matplotlib.pyplot as plt
+
+    fig = cycle_figure(name, r, s)
     path = out / f"{name}_cycle.png"
     try:
         with atomic_output("--out", path) as tmp:
@@ -79,6 +99,15 @@ def figure(name: str, r, s: dict, out: Path) -> Path:
     finally:
         plt.close(fig)
     return path
+
+
+def cycle_note(r, s: dict) -> str | None:
+    """Why the run has no cycle figure (reflexcore.summary.no_cycle_text), or None when it has one."""
+    from reflexcore.summary import no_cycle_text
+
+    g = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell)
+    strikes = g.analysed_strikes_r
+    return None if len(strikes) >= 2 else no_cycle_text(s, g.t_start, len(strikes))
 
 
 def fmt(v, spec=".2f") -> str:
@@ -103,6 +132,7 @@ def run(args) -> int:
         r = simulate(p.params, p.qpos_si(), p.qvel_si(), obj.t_max, physics=p.physics)
         s = summarize(r, obj)
         s["figure"] = str(figure(p.name, r, s, out))
+        s["figure_note"] = cycle_note(r, s)
         rows.append((p.name, s))
     print("Table 1 (measured; paper's value in brackets)")
     print("| preset | fell | gait | velocity (m/s) | stride length (m) | stride duration (s) | J |")
@@ -117,6 +147,11 @@ def run(args) -> int:
     for name, s in rows:
         cells = [f"{fmt(s[f'R_{c}'])} ({fmt(s[f'shift_{c}'], '.0f')}%)" for c in ("hip", "knee", "ankle", "grf")]
         print(f"| {name} | {s['reference']} | " + " | ".join(cells) + " |")
+    notes = [(name, s["figure_note"]) for name, s in rows if s["figure_note"]]
+    if notes:
+        print("\nNo gait-cycle figure (its PNG says so):")
+        for name, note in notes:
+            print(f"- {name}: {note}")
     write_text("--out", out / "report.json", json.dumps({n: s for n, s in rows}, indent=1))
     print(f"\nfigures and report.json in {out}/")
     return 0

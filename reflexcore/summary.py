@@ -92,3 +92,21 @@ def headline(s: dict) -> str:
         v = s["velocity"]
         what = f"{s['gait']} at {v:.2f} m/s" if v is not None else s["gait"]
     return f"{what}  (J = {s['cost']:.2f})"
+
+
+def no_cycle_text(s: Mapping, t_start: float, n_strikes: int) -> str:
+    """Why a run has no gait cycle to average (cycle curves need two right heel strikes after the
+    skipped first third, t >= t_start s; n_strikes is how many there were), from its summary s."""
+    need = f"no complete gait cycle after the first third (t >= {t_start:.2f} s, {n_strikes} right heel strike" \
+           f"{'s' if n_strikes != 1 else ''})"
+    if s.get("diverged"):
+        why = f"the simulation diverged at t = {s['t_sim']:.2f} s"
+    elif s.get("fell"):
+        why = f"it falls at t = {s['t_sim']:.2f} s"
+    elif s.get("gait") == gait.TOO_SHORT:
+        why = s.get("gait_note") or gait.TOO_SHORT
+    elif s.get("gait") == "stand":
+        why = "it stands"
+    else:
+        why = f"it moves without a regular right-leg stride in {s['t_sim']:.2f} s"
+    return f"{need}: {why}"

@@ -190,11 +190,41 @@ def test_report_writes_figures_and_refuses_to_replace_them(tmp_path):
     cli("report", "initial_mean", "--duration", "1", "--out", str(out))
     rows = json.loads((out / "report.json").read_text())
     assert rows["initial_mean"]["t_max"] == 1.0 and (out / "initial_mean_cycle.png").read_bytes()[:4] == b"\x89PNG"
+    # it falls before a full gait cycle: the report and the figure say so (one short panel, not eight empty ones)
+    note = rows["initial_mean"]["figure_note"]
+    assert note.startswith("no complete gait cycle after the first third") and "it falls at t = " in note
+    from PIL import Image
+    w, h = Image.open(out / "initial_mean_cycle.png").size
+    assert h < w / 4, (w, h)
     r = cli("report", "initial_mean", "--duration", "1", "--out", str(out), check=False)
     err = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(err) == 1 and "exists; add --force" in err[0], err
     cli("report", "initial_mean", "--duration", "1", "--out", str(out), "--force")
     assert sorted(p.name for p in out.iterdir()) == ["initial_mean_cycle.png", "report.json"]
+
+
+def test_cycle_figure_has_curves_only_when_there_is_a_cycle():
+    """A walk with cycles gets 8 panels of finite curves; a run that falls first gets one panel
+    with the reason in words and no plotted line."""
+    import matplotlib.pyplot as plt
+
+    from app.report_cmd import cycle_figure
+    from reflexcore.preset import load_preset, objective_for
+    from reflexcore.simulator import simulate
+    from reflexcore.summary import summarize
+
+    figs = {}
+    for name, dur in (("walk_fwd", 6.0), ("initial_mean", 1.0)):
+        p = load_preset(name)
+        r = simulate(p.params, p.qpos_si(), p.qvel_si(), dur, physics=p.physics)
+        figs[name] = cycle_figure(name, r, summarize(r, objective_for(p, dur)))
+    walk, fall = figs["walk_fwd"], figs["initial_mean"]
+    assert len(walk.axes) == 8
+    assert all(np.isfinite(ln.get_ydata()).all() for ax in walk.axes for ln in ax.get_lines())
+    assert len(fall.axes) == 1 and not fall.axes[0].axison and not fall.axes[0].get_lines()
+    words = " ".join(t.get_text() for t in fall.axes[0].texts)
+    assert "no complete gait cycle" in words and "it falls at t = " in words
+    plt.close("all")
 
 
 def test_cli_refuses_bad_presets_in_one_line_with_exit_2(tmp_path):
