@@ -49,6 +49,9 @@ def run(args) -> int:
     print(f"reflexgait serve: open {page_url(args.host, server.get_port(), token)}  (Ctrl-C to stop)", flush=True)
     _stop_on_sigterm()
     try:
+        if not app.warmup.wait(600):
+            print("reflexgait serve: the simulation kernel is still warming up", flush=True)
+        print(f"reflexgait serve: {app.warmup.text(markdown=False)}", flush=True)
         while True:
             time.sleep(3600)
     except KeyboardInterrupt:

@@ -46,6 +46,7 @@ class Panels:
 
         # --- always visible: summary, transport, time, metrics ---
         self.summary = gui.add_markdown("*starting…*")
+        self.kernel_md = gui.add_markdown(app.kernel_status()["text"])  # warming up -> ready (app.ui.warmup)
         self.transport = gui.add_button_group("Playback", TRANSPORT)
         self.speed = gui.add_slider("Speed (x)", min=SPEED_RANGE[0], max=SPEED_RANGE[1], step=0.1,
                                     initial_value=1.0, hint="playback speed, 0.1x to 4x real time")
@@ -134,6 +135,7 @@ class Panels:
         events.subscribe("final", self.cycle.show)
         events.subscribe("reference", self.plots.set_reference)
         events.subscribe("tick", self.reconcile)
+        events.subscribe("tick", self._show_kernel)
         events.subscribe("record", lambda ro, t: self.plots.update(ro, t, self.app.body_weight))
 
         def clock(time_text: str, metrics: str, t: float) -> None:
@@ -428,6 +430,12 @@ class Panels:
             self.obj["v_tgt"].disabled = app.objective().sv != 0
             self.opt_warn_md.content = app.opt_warning()
         self.dirty_md.content = app.dirty_text()
+
+    def _show_kernel(self) -> None:
+        """The kernel's warm-up line (its seconds count up while it warms)."""
+        text = self.app.kernel_status()["text"]
+        if self.kernel_md.content != text:
+            self.kernel_md.content = text
 
     def reconcile(self, settle_s: float = 2.0) -> int:
         """Put back any widget whose value differs from the server's for longer than settle_s.

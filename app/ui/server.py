@@ -39,6 +39,7 @@ from .scene import GaitScene
 from .sim import RECORD_DT, SimRunner, SimUpdate
 from .tuner_state import OptimizeForm, TunerState
 from .validation import InputError, check_choice, check_number, short_repr
+from .warmup import KernelWarmup
 
 FPS = 40  # render loop rate (frames sent per second while playing)
 CAMERAS = {  # view -> (camera position, look-at point), m
@@ -117,6 +118,8 @@ class TunerApp:
         if first.name not in self.library.names() or os.sep in preset or preset.endswith(".toml"):
             self.preset_key = self.library.add(first)  # given as a file path: offer it in the dropdown
         self.state = TunerState(first)
+        # the kernel compiles (first start after an install) or loads from cache while the page is built
+        self.warmup = KernelWarmup(first)
         self.playback = Playback(RECORD_DT)
         self.opt_form = OptimizeForm(duration=min(10.0, self.state.objective.t_max))
         self.push_form = dict(body="torso", force=200.0, direction=0.0, start=2.0, duration=0.2)
@@ -247,9 +250,8 @@ class TunerApp:
             self.probe.cancel()
             self.events.emit("dirty", self.state.dirty_text())
             self.events.emit("changes", self.state.changes_markdown(), self.undo_depth())
-            self.events.emit("summary", "*simulating…*" if self.runner.warm else
-                             "*warming up: the simulation kernel compiles on the first run after an install "
-                             "(later starts reuse its cache)…*")
+            self.events.emit("summary", "*simulating…*" if self.warmup.ready or self.runner.warm else
+                             "*simulating as soon as the kernel has warmed up…*")
             self.runner.request(self.state.snapshot())
 
     @_locked
@@ -319,6 +321,11 @@ class TunerApp:
             return (f"⚠ Duration {d:g} s is shorter than the objective's t_max ({t:g} s): a short search "
                     "rewards gaits that fall just after the window.")
         return ""
+
+    def kernel_status(self) -> dict:
+        """The kernel warm-up's state ('warming', 'ready', 'failed'), its seconds and the page's line."""
+        w = self.warmup
+        return {"state": w.state, "seconds": round(w.elapsed(), 3), "error": w.error, "text": w.text()}
 
     def preset_names(self) -> list[str]:
         return self.library.names()
