@@ -1,6 +1,11 @@
 """Rerun recordings of a rollout: the same signals as the CSV on a `sim_time` timeline, the 3D model
 (segments, muscle paths coloured by activation, GRF arrows) at every recorded sample, and a blueprint
-with the 3D view beside the time series."""
+with the 3D view beside the time series.
+
+Entities: each muscle's four signals under one entity, `muscles/<name>/{excitation, activation,
+fiber_length, force}` (so one muscle opens with all four; excitation and activation 0..1, fibre
+length L/l_opt, force F/F_max), then `grf/{r,l}_{x,y}` (BW), `joint_angle/<coord>` (deg),
+`pelvis_position/<coord>` (m), `com/{x,y}` (m) and `model/...` (the 3D model)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -12,22 +17,33 @@ import rerun.blueprint as rrb
 from reflexcore.names import COORDS, MUSCLES, TRANSLATIONAL
 from reflexcore.simulator import Rollout
 
-GROUPS = (  # (entity root, view title)
-    ("activation", "Muscle activations"),
-    ("excitation", "Muscle excitations"),
-    ("fiber_length", "Fibre length L/l_opt"),
-    ("force", "Muscle force F/F_max"),
-    ("grf", "Ground reaction force (BW)"),
-    ("joint_angle", "Joint angles (deg)"),
+MUSCLE_SIGNALS = (  # (entity under muscles/<name>/, Rollout field, view title of that signal for all muscles)
+    ("excitation", "excitation", "Muscle excitations"),
+    ("activation", "activation", "Muscle activations"),
+    ("fiber_length", "fiber_length", "Fibre length L/l_opt"),
+    ("force", "force", "Muscle force F/F_max"),
 )
+OTHER_GROUPS = (("grf", "Ground reaction force (BW)"), ("joint_angle", "Joint angles (deg)"))
+
+
+def muscle_entity(muscle: str, signal: str) -> str:
+    """Entity path of one muscle signal: 'muscles/soleus_r/activation'."""
+    return f"muscles/{muscle}/{signal}"
 
 
 def blueprint() -> rrb.Blueprint:
-    """The 3D model beside a grid of time-series views, one per signal group, ready to read."""
+    """The 3D model beside a grid of time-series views (one signal of all 18 muscles each, GRF,
+    joint angles) and a tab per muscle with its four signals together."""
+    signal_views = [rrb.TimeSeriesView(origin="/muscles", name=title,
+                                       contents=[f"+ /{muscle_entity(m, key)}" for m in MUSCLES])
+                    for key, _, title in MUSCLE_SIGNALS]
+    other_views = [rrb.TimeSeriesView(origin=f"/{root}", name=title) for root, title in OTHER_GROUPS]
+    per_muscle = [rrb.TimeSeriesView(origin=f"/muscles/{m}", name=m) for m in MUSCLES]
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(origin="/model", name="Model"),
-            rrb.Grid(*[rrb.TimeSeriesView(origin=f"/{root}", name=title) for root, title in GROUPS]),
+            rrb.Vertical(rrb.Grid(*signal_views, *other_views), rrb.Tabs(*per_muscle, name="One muscle"),
+                         row_shares=[3, 2]),
             column_shares=[2, 3]),
         collapse_panels=True,
     )
@@ -89,10 +105,9 @@ def _send(rec: rr.RecordingStream, path: str, t: np.ndarray, values: np.ndarray)
 def log_rollout(rec: rr.RecordingStream, r: Rollout) -> None:
     """Log every signal of r into rec (columnar: one call per series)."""
     t = r.time
-    for root, arr in (("activation", r.activation), ("excitation", r.excitation),
-                      ("fiber_length", r.fiber_length), ("force", r.force)):
-        for j, m in enumerate(MUSCLES):
-            _send(rec, f"{root}/{m}", t, arr[:, j])
+    for j, m in enumerate(MUSCLES):
+        for key, field, _ in MUSCLE_SIGNALS:
+            _send(rec, muscle_entity(m, key), t, getattr(r, field)[:, j])
     for leg, side in enumerate(("r", "l")):
         _send(rec, f"grf/{side}_y", t, r.grf[:, leg, 1] / r.body_weight)
         _send(rec, f"grf/{side}_x", t, r.grf[:, leg, 0] / r.body_weight)

@@ -85,7 +85,8 @@ def test_rrd_has_signals_and_blueprint(simulated):
     _, d = simulated
     rd = RrdReader(str(d / "run.rrd"))
     summary = rd.store().summary()
-    for entity in ("/activation/soleus_r", "/fiber_length/vasti_l", "/force/tib_ant_r", "/grf/r_y", "/joint_angle/knee_angle_r"):
+    for entity in ("/muscles/soleus_r/activation", "/muscles/vasti_l/fiber_length", "/muscles/tib_ant_r/force",
+                   "/muscles/gastroc_r/excitation", "/grf/r_y", "/joint_angle/knee_angle_r"):
         assert entity in summary
     assert "sim_time" in summary
     assert len(rd.blueprints()) == 1

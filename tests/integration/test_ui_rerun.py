@@ -43,7 +43,28 @@ def test_recording_holds_the_3d_model(rollout, tmp_path):
     assert rows["/model/segments"][0] == n and "LineStrips3D:strips" in rows["/model/segments"][1]
     assert rows["/model/muscles"][0] >= n and "LineStrips3D:colors" in rows["/model/muscles"][1]
     assert rows["/model/grf"][0] == n and "Arrows3D:vectors" in rows["/model/grf"][1]
-    assert "/activation/soleus_r" in out  # the signals stay
+    assert "/muscles/soleus_r/activation" in out  # the signals stay
+
+
+def test_each_muscle_holds_its_four_signals(rollout, tmp_path):
+    """muscles/<name>/{excitation, activation, fiber_length, force} for all 18 muscles, one row per
+    sample, and a blueprint view per muscle (origin muscles/<name>) that shows the four together."""
+    from app.rerun_log import write_rrd
+    from reflexcore.names import MUSCLES
+
+    path = write_rrd(rollout, tmp_path / "run.rrd")
+    out = subprocess.run([_rerun(), "rrd", "print", str(path)], capture_output=True, text=True, timeout=120).stdout
+    rows: dict[str, int] = {}
+    for m in re.finditer(r"with (\d+) rows .* - (/muscles/[\w/]+) - data columns: \[([^\]]*)\]", out):
+        rows[m.group(2)] = rows.get(m.group(2), 0) + int(m.group(1))
+    signals = ("excitation", "activation", "fiber_length", "force")
+    assert set(rows) == {f"/muscles/{m}/{s}" for m in MUSCLES for s in signals}
+    assert set(rows.values()) == {len(rollout.time)}
+    assert not re.search(r" - /(activation|excitation|fiber_length|force)/", out)  # the old layout is gone
+    verbose = subprocess.run([_rerun(), "rrd", "print", "-vvv", str(path)], capture_output=True, text=True,
+                             timeout=120).stdout
+    origins = set(re.findall(r"\[TimeSeries\]\s*┆\s*\[(\w+)\]\s*┆\s*\[(/muscles/\w+)\]", verbose))
+    assert origins == {(m, f"/muscles/{m}") for m in MUSCLES}
 
 
 def test_muscle_colours_follow_activation(rollout):
