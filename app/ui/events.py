@@ -19,6 +19,7 @@ TOPICS = (
     "rerun",     # (markdown) the Rerun viewer's link
     "robustness",  # (markdown) the largest push the gait survives (app.ui.robustness)
     "tick",      # () three times a second: views put back widgets that disagree with the server
+    "muscle",    # (markdown) the muscle last clicked in the 3D view
 )
 
 

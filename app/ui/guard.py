@@ -4,7 +4,8 @@ viser applies a client's `GuiUpdateMessage` to any field the client names (`valu
 `removed`, `update_cb`, `sync_cb`, `min`, ...) before any callback of ours runs. `MessageGuard`
 wraps viser's handlers: an update reaches viser only if it targets a widget we registered, sets
 only `value`, and that value passes the widget's validator; uploads are refused by their declared
-size before any part is buffered. Everything refused is dropped with a one-line reason.
+size before any part is buffered; a click on the 3D scene only if it names a node we made
+clickable and carries a finite ray. Everything refused is dropped with a one-line reason.
 """
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ from typing import Any, Callable
 import viser
 from viser import _messages
 
-from .validation import InputError, check_choice, check_int, check_number, short_repr
+from .validation import InputError, check_choice, check_int, check_number, check_vector3, short_repr
 
 MAX_TEXT = 200               # characters of a text field
 MAX_UPLOAD_BYTES = 1_000_000  # an uploaded file (preset) larger than this is refused unread
@@ -92,6 +93,7 @@ class MessageGuard:
         self.server = server
         self.rules: dict[str, Rule] = {}
         self.uploads: dict[str, Rule] = {}
+        self.clicks: set[str] = set()  # scene node names a browser may click
         self.on_refuse = on_refuse
         self.max_upload_bytes = max_upload_bytes
         self.refused = 0
@@ -114,6 +116,10 @@ class MessageGuard:
         """Let browsers upload a file (at most max_upload_bytes) through this upload button."""
         self.uploads[handle._impl.uuid] = Rule(handle, lambda v: v)
 
+    def allow_click(self, handle) -> None:
+        """Let browsers click scene node `handle` (its click callback gets a validated ray)."""
+        self.clicks.add(handle.name)
+
     def install(self) -> None:
         """Put the guard in front of viser's handlers of client messages (once)."""
         if self._installed:
@@ -121,7 +127,8 @@ class MessageGuard:
         handlers = self.server._websock_server._incoming_handlers
         wrap = {_messages.GuiUpdateMessage: self._gui_update,
                 _messages.FileTransferStartUpload: self._upload_start,
-                _messages.FileTransferPart: self._upload_part}
+                _messages.FileTransferPart: self._upload_part,
+                _messages.SceneNodeClickMessage: self._scene_click}
         for cls, guard in wrap.items():
             originals = handlers.get(cls, [])
             handlers[cls] = [self._wrapped(guard, orig) for orig in originals]
@@ -188,6 +195,20 @@ class MessageGuard:
             self.refuse(client_id, str(e), rule)
             return None
         return _messages.GuiUpdateMessage(message.uuid, {"value": value})
+
+    def _scene_click(self, client_id: int, m):
+        if not isinstance(m.name, str) or m.name not in self.clicks:
+            return None  # a node nobody made clickable: viser would ignore it too
+        try:
+            check_vector3(m.ray_origin, "click ray origin")
+            check_vector3(m.ray_direction, "click ray direction", nonzero=True)
+            i = m.instance_index
+            if i is not None and (not isinstance(i, int) or isinstance(i, bool) or not 0 <= i < 1_000_000):
+                raise InputError(f"click instance index {short_repr(i)} is not a whole number in [0, 1e6)")
+        except InputError as e:
+            self.refuse(client_id, str(e))
+            return None
+        return m
 
     def _upload_start(self, client_id: int, m):
         rule = self.uploads.get(m.source_component_uuid) if isinstance(m.source_component_uuid, str) else None

@@ -58,7 +58,8 @@ class Panels:
         with gui.add_folder("View", expand_by_default=False):
             self.follow = gui.add_checkbox("Follow pelvis", initial_value=True)
             self.show_muscles = gui.add_checkbox("Muscles", initial_value=True)
-            gui.add_markdown("Muscle colour = activation: 🟦 0 · 🟪 0.5 · 🟥 1")
+            gui.add_markdown("Muscle colour = activation: 🟦 0 · 🟪 0.5 · 🟥 1 (bones see-through)")
+            self.muscle_md = gui.add_markdown(app.muscle_text())
             self.show_grf = gui.add_checkbox("GRF arrows", initial_value=True)
             self.camera = gui.add_button_group("Camera", ("Side", "Front", "Back", "Oblique"))
             self.shot_btn = gui.add_button("Screenshot of the 3D view (PNG)", icon=viser.Icon.CAMERA)
@@ -131,6 +132,7 @@ class Panels:
         events.subscribe("summary", content(self.summary))
         events.subscribe("status", content(self.status_md))
         events.subscribe("rerun", content(self.rerun_md))
+        events.subscribe("muscle", content(self.muscle_md))
         events.subscribe("robustness", content(self.robust_md))
         events.subscribe("final", self.cycle.show)
         events.subscribe("reference", self.plots.set_reference)

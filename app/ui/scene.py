@@ -1,5 +1,6 @@
-"""The 3D view: the MJCF's segments and contact spheres (mjviser), muscle paths coloured by
-activation, ground-reaction-force arrows, and a ground with a mark every metre.
+"""The 3D view: the MJCF's segments (semi-transparent, so the muscles inside them show) and
+contact spheres, muscle paths as tubes coloured by activation (app.ui.muscles3d; a click names the
+muscle), ground-reaction-force arrows, and a ground with a mark every metre.
 
 The pose always comes from the simulated record: qpos is set from the recorded coordinates and
 mj_kinematics gives the body frames and the muscle path points. Camera follow moves the world
@@ -16,6 +17,9 @@ import viser
 from reflexcore.model import CONTACT_SPHERES, coords_to_qpos, ground_corrected, layout, load_model
 from reflexcore.names import MUSCLES
 
+BONE_OPACITY = 0.45      # segments (group 1 geoms): see-through, so the muscle paths inside them are visible
+SPHERE_OPACITY = 0.8     # contact spheres (group 2): nearly solid
+SPHERE_RGB = (95, 95, 95)
 GRF_SCALE = 0.35         # m of arrow per body weight (a running peak of ~3 BW stays in view)
 GRF_MIN_BW = 0.01        # arrows shorter than this (in BW) are hidden
 MARK_RANGE = 12          # distance labels drawn from pelvis - 12 m to pelvis + 12 m
@@ -43,12 +47,34 @@ def muscle_site_paths(model: mujoco.MjModel) -> list[np.ndarray]:
     return out
 
 
+def body_meshes(model: mujoco.MjModel) -> list[tuple[int, int, np.ndarray, np.ndarray, tuple, float]]:
+    """(body id, geom group, vertices (V, 3) in the body frame, faces (F, 3), rgb 0..255, opacity)
+    per visible geom group of each moving body: the segments semi-transparent (BONE_OPACITY), the
+    contact spheres grey at SPHERE_OPACITY, anything else opaque."""
+    from mjviser.conversions import merge_geoms
+
+    groups: dict[tuple[int, int], list[int]] = {}
+    for g in range(model.ngeom):
+        b = int(model.geom_bodyid[g])
+        if b == 0 or model.geom_rgba[g, 3] == 0:
+            continue
+        groups.setdefault((b, int(model.geom_group[g])), []).append(g)
+    out = []
+    for (b, grp), ids in groups.items():
+        mesh = merge_geoms(model, ids)
+        # contact spheres in grey: the MJCF's blue would read as a muscle at activation 0
+        rgb = SPHERE_RGB if grp == 2 else tuple(int(round(255 * float(c))) for c in model.geom_rgba[ids[0], :3])
+        opacity = {1: BONE_OPACITY, 2: SPHERE_OPACITY}.get(grp, 1.0)
+        out.append((b, grp, np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.uint32), rgb, opacity))
+    return out
+
+
 class GaitScene:
     """Draws one pose of the model, its muscles and GRFs into a viser scene (shared by every client)."""
 
-    def __init__(self, server: viser.ViserServer, model: mujoco.MjModel | None = None):
-        from mjviser import ViserMujocoScene
-        from mjviser.conversions import get_body_name
+    def __init__(self, server: viser.ViserServer, model: mujoco.MjModel | None = None, on_pick=None):
+        """on_pick(client, muscle index or None): a click on the muscles (see MuscleTubes.pick)."""
+        from .muscles3d import MuscleTubes
 
         self.server = server
         self.model = model if model is not None else load_model()
@@ -61,10 +87,18 @@ class GaitScene:
         self.body_weight = self.lay.body_weight
 
         server.scene.set_up_direction("+z")
-        self.mj = ViserMujocoScene(server, self.model, num_envs=1)
-        self.mj.camera_tracking_enabled = False  # we shift the world ourselves (x only)
-        # Replace the MJCF floor (an infinite grid that cannot follow the pelvis) by our own ground.
-        server.scene.add_grid(f"/fixed_bodies/{get_body_name(self.model, 0)}/floor", visible=False)
+        # one frame per moving body, its geoms as meshes with a real (transparent) material: a GLB
+        # would carry the geoms' alpha in vertex colours, which the browser ignores
+        self._bodies: dict[int, viser.FrameHandle] = {}
+        self.body_handles = []
+        for b, grp, v, f, rgb, opacity in body_meshes(self.model):
+            name = self.model.body(b).name
+            if b not in self._bodies:
+                self._bodies[b] = server.scene.add_frame(f"/model/{name}", show_axes=False)
+            self.body_handles.append(server.scene.add_mesh_simple(
+                f"/model/{name}/group{grp}", v, f, color=rgb, opacity=None if opacity >= 1.0 else opacity,
+                cast_shadow=grp != 2, receive_shadow=False))
+        self._body_ids = np.array(sorted(self._bodies), np.int64)
 
         # muscle segments: index pairs into a (n_points, 3) array of site positions
         paths = muscle_site_paths(self.model)
@@ -96,9 +130,9 @@ class GaitScene:
                        for k in range(2 * MARK_RANGE + 1)]
         self._mark_center: int | None = None
 
-        self._muscles = server.scene.add_line_segments(
-            "/overlay/muscles", np.zeros((len(self._seg_a), 2, 3), np.float32),
-            np.zeros((len(self._seg_a), 2, 3), np.uint8), thickness=0.015)
+        self._on_pick = on_pick
+        self.muscles = MuscleTubes(server, "/overlay/muscles", self._seg_owner, on_click=self._clicked)
+        self._activation = np.zeros(len(MUSCLES))
         self._arrows = [server.scene.add_arrows(f"/overlay/grf_{s}", np.zeros((1, 2, 3), np.float32),
                                                 LEG_COLORS[i], shaft_radius=0.012, head_radius=0.03,
                                                 head_length=0.06, visible=False)
@@ -118,7 +152,10 @@ class GaitScene:
             px = float(d.xpos[self.lay.root_body, 0])
             off = np.array([-px if self.follow else 0.0, 0.0, 0.0])
             with self.server.atomic():
-                self.mj.update_from_arrays((d.xpos + off)[None], d.xmat.reshape(-1, 3, 3)[None])
+                for b in self._body_ids:
+                    h = self._bodies[int(b)]
+                    h.position = tuple(float(x) for x in d.xpos[b] + off)
+                    h.wxyz = tuple(float(x) for x in d.xquat[b])
                 self.ground.position = off
                 self._update_marks(px)
                 self._draw_muscles(off, activation)
@@ -136,16 +173,37 @@ class GaitScene:
             h.text = f"{x} m"
 
     def _draw_muscles(self, off: np.ndarray, activation: np.ndarray | None) -> None:
-        h = self._muscles
-        h.visible = self.show_muscles
+        m = self.muscles
+        m.visible = self.show_muscles
         if not self.show_muscles:
             return
         sx = self.data.site_xpos + off
-        pts = np.stack([sx[self._seg_a], sx[self._seg_b]], axis=1).astype(np.float32)
         a = np.zeros(len(MUSCLES)) if activation is None else np.asarray(activation, float)
-        rgb = activation_rgb(a[self._seg_owner])
-        h.points = pts
-        h.colors = np.repeat(rgb[:, None, :], 2, axis=1)
+        self._activation = a
+        m.update(sx[self._seg_a], sx[self._seg_b], activation_rgb(a[self._seg_owner]), a)
+
+    def _clicked(self, event) -> None:
+        """A click on the muscle tubes: validate what the browser sent, pick the muscle, tell on_pick."""
+        from .validation import InputError, check_vector3
+
+        try:
+            origin = check_vector3(event.ray_origin, "click ray origin")
+            direction = check_vector3(event.ray_direction, "click ray direction", nonzero=True)
+            inst = event.instance_index
+            if inst is not None and (not isinstance(inst, int) or isinstance(inst, bool)):
+                raise InputError("click instance index is not a whole number")
+        except InputError:
+            return  # a malformed click picks nothing
+        with self.lock:
+            muscle = self.muscles.pick(inst, origin, direction)
+            self.muscles.select(muscle)
+        if self._on_pick is not None:
+            self._on_pick(event.client, muscle)
+
+    def selected_muscle(self) -> tuple[str, float] | None:
+        """(name, activation) of the muscle last clicked, or None."""
+        k = self.muscles.selected
+        return None if k is None else (MUSCLES[k], float(self._activation[k]))
 
     def contact_origin(self, leg: int) -> np.ndarray:
         """Ground point under a foot (world frame), weighted towards the sphere(s) nearest the floor."""

@@ -148,8 +148,9 @@ class TunerApp:
         self._force = True      # redraw the scene on the next frame
         self._opt_dirty = True  # refresh the Optimise panel on the next tick
 
-        self.scene = GaitScene(server)
+        self.scene = GaitScene(server, on_pick=self._on_muscle_pick)
         self.guard = MessageGuard(server, on_refuse=self._on_refused)
+        self.guard.allow_click(self.scene.muscles.handle)
         self.panels = Panels(server, self)  # subscribes to self.events; the app never touches its widgets
         self.guard.install()
         self.events.emit("settings")
@@ -505,6 +506,21 @@ class TunerApp:
             raise InputError(f"follow = {short_repr(v)} is not true/false")
         self.scene.follow = v
         self._force = True
+
+    def _on_muscle_pick(self, client, muscle: int | None) -> None:
+        """A click on the muscles in the 3D view: name the muscle in the page (and on the model)."""
+        self._force = True  # draw the label now, also while paused
+        self.events.emit("muscle", self.muscle_text())
+
+    def muscle_text(self) -> str:
+        """The page's line about the muscle last clicked in the 3D view."""
+        from .muscles3d import muscle_title
+
+        sel = self.scene.selected_muscle()
+        if sel is None:
+            return "*Click a muscle in the 3D view to name it.*"
+        name, a = sel
+        return f"Muscle: **{name}** · {muscle_title(name)} · activation {a:.2f} when clicked"
 
     def set_overlay(self, which: str, v: Any) -> None:
         if not isinstance(v, bool):

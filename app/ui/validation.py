@@ -36,6 +36,18 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
 
 
+def check_vector3(value: Any, what: str, *, nonzero: bool = False, limit: float = 1e6) -> np.ndarray:
+    """Three finite numbers within +-limit (a click ray's origin or direction); nonzero: not all 0."""
+    if not isinstance(value, (tuple, list)) or len(value) != 3 or not all(_is_number(v) for v in value):
+        raise InputError(f"{what} = {short_repr(value)} is not three numbers")
+    a = np.array(value, float)
+    if not np.all(np.isfinite(a)) or np.any(np.abs(a) > limit):
+        raise InputError(f"{what} = {short_repr(value)}: each number must be finite and within +-{limit:g}")
+    if nonzero and not np.any(a):
+        raise InputError(f"{what} must not be zero")
+    return a
+
+
 def check_number(value: Any, lo: float, hi: float, what: str, unit: str = "", *,
                  lo_open: bool = False) -> float:
     """float(value) if it is a finite number in [lo, hi] ((lo, hi] with lo_open), else InputError."""

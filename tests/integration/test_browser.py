@@ -560,6 +560,80 @@ def test_sliders_are_named_and_arrow_keys_stay_on_them(page, tuner, fresh):
     page.get_by_text("View", exact=True).first.click()
 
 
+def muscle_pixels(png: bytes) -> np.ndarray:
+    """Mask of the pixels in the activation colour key (blue 0 through purple to red 1): blue or red
+    well above green. Bones (beige), contact spheres (grey), ground and text are not; GRF arrows
+    (green, orange) are hidden in the test that uses this."""
+    import io
+
+    from PIL import Image
+
+    im = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+    r, g, b = im[..., 0], im[..., 1], im[..., 2]
+    mask = (np.maximum(r, b) - g > 60) & (g < 0.75 * np.maximum(r, b))
+    mask[:, -440:] = False   # the control panel over the canvas (blue buttons)
+    mask[:170, :330] = False  # a notification's corner (orange bar)
+    mask[-120:, :120] = False  # the axes gizmo (red, green, blue)
+    return mask
+
+
+def test_muscles_visible_through_the_bones_and_named_on_click(page, tuner, fresh, screenshots_dir):
+    """The bones are see-through meshes (a real transparent material), the 18 muscles tubes in the
+    activation colours: they cover many pixels of the 3D view with muscles on, almost none with them
+    off; a click on a muscle pixel names that muscle in the page and on the model."""
+    import viser
+
+    from reflexcore.names import MUSCLES
+
+    server, app = tuner
+    sc = app.scene
+    bones = [h for h in sc.body_handles if h.name.endswith("/group1")]
+    assert len(bones) == 8 and all(h.opacity is not None and h.opacity < 1.0 for h in bones)
+    assert isinstance(sc.muscles.handle, viser.BatchedMeshHandle) and set(sc.muscles.seg_owner) == set(range(18))
+    wait_for(lambda: app.final, 120, "the full run")
+    app.set_overlay("grf", False)
+    client = server.get_clients()[min(server.get_clients())]
+    with client.atomic():  # a closer side view than the preset: the legs fill the view
+        client.camera.position = (0.3, -1.7, 0.9)
+        client.camera.look_at = (0.0, 0.0, 0.7)
+        client.camera.up_direction = (0.0, 0.0, 1.0)
+    app.seek(5.0)
+    canvas = page.locator("canvas").first
+    time.sleep(1.5)
+    on = muscle_pixels(canvas.screenshot(path=str(screenshots_dir / "muscles_on.png")))
+    page.get_by_text("View", exact=True).first.click()
+    page.get_by_label("Muscles").first.click()
+    wait_for(lambda: not sc.show_muscles, what="muscles off")
+    time.sleep(1.5)
+    off = muscle_pixels(canvas.screenshot(path=str(screenshots_dir / "muscles_off.png")))
+    print(f"\n[muscles] activation-coloured pixels in the 3D view: {int(on.sum())} with muscles on, "
+          f"{int(off.sum())} off")
+    assert on.sum() > 1500 and off.sum() < on.sum() / 20
+    page.get_by_label("Muscles").first.click()
+    wait_for(lambda: sc.show_muscles, what="muscles on")
+    time.sleep(1.5)
+    # click the middle of a muscle: a pixel whose 5x5 neighbourhood is all muscle colour
+    m = muscle_pixels(canvas.screenshot())
+    core = m.copy()
+    for dy in range(-2, 3):
+        for dx in range(-2, 3):
+            core &= np.roll(np.roll(m, dy, 0), dx, 1)
+    ys, xs = np.nonzero(core)
+    assert len(ys), "no muscle wide enough to click"
+    k = len(ys) // 2
+    box = canvas.bounding_box()
+    page.mouse.click(box["x"] + float(xs[k]), box["y"] + float(ys[k]))
+    wait_for(lambda: sc.muscles.selected is not None, what="a muscle picked by the click")
+    name = MUSCLES[sc.muscles.selected]
+    wait_for(lambda: f"Muscle: {name}" in page.locator("body").inner_text(), what="the muscle's name in the page")
+    assert sc.muscles.label.visible and sc.muscles.label.text.startswith(name)
+    time.sleep(1.0)
+    docs_shot(page, "muscles_visible")
+    page.get_by_text("View", exact=True).first.click()
+    app.set_overlay("grf", True)
+    sc.muscles.select(None)
+
+
 def _time_input(page, app):
     return page.locator(f'[id="{app.panels.time_slider._impl.uuid}"]').locator("xpath=..").locator(
         "input.mantine-NumberInput-input")

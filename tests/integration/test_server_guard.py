@@ -181,3 +181,32 @@ def test_malformed_frames_close_only_that_connection(tuner, client, caplog):
     assert any("closed a connection" in r.getMessage() and "DecodeError" in r.getMessage() for r in recs)
     assert all(r.exc_info is None and "\n" not in r.getMessage() for r in recs)  # one line, no traceback
     app.reset_all()
+
+
+def click_message(name, origin, direction, instance=None) -> bytes:
+    return msgspec.msgpack.encode({"type": "SceneNodeClickMessage", "name": name, "instance_index": instance,
+                                   "ray_origin": origin, "ray_direction": direction, "screen_pos": [0.5, 0.5],
+                                   "modifier": None, "owner": ""})
+
+
+def test_scene_clicks_need_a_clickable_node_and_a_finite_ray(tuner, client):
+    """A click on the muscles names one; a bad ray is refused in one line; an unknown node is ignored."""
+    server, app = tuner
+    tubes = app.scene.muscles
+    tubes.select(None)
+    n0 = len(refusals_of(app, client.id))
+    # (a ray of non-numbers never gets here: viser's decoder closes that connection)
+    for origin, direction, inst in (([0, float("inf"), 0], [0, 1, 0], 0), ([0, float("nan"), 0], [0, 1, 0], 0),
+                                    ([0, -3, 1], [0, 0, 0], 0), ([0, -3, 1], [0, 1, 0], -4),
+                                    ([0, 1e9, 0], [0, 1, 0], 0)):
+        client.send(click_message(tubes.handle.name, origin, direction, inst))
+    wait_for(lambda: len(refusals_of(app, client.id)) >= n0 + 5, what="five refusals")
+    texts = refusals_of(app, client.id)[n0:]
+    assert all("\n" not in t for t in texts) and any("click ray direction must not be zero" in t for t in texts)
+    client.send(click_message("/bodies/pelvis", [0, -3, 1], [0, 1, 0], 0))  # not clickable: dropped
+    time.sleep(0.5)
+    assert tubes.selected is None and len(refusals_of(app, client.id)) == n0 + 5
+    k = int(np.flatnonzero(tubes.seg_owner == 7)[0])  # a segment of soleus_r
+    client.send(click_message(tubes.handle.name, [0, -3, 1], [0, 1, 0], k))
+    wait_for(lambda: tubes.selected == 7, what="soleus_r picked")
+    wait_for(lambda: "soleus_r" in app.panels.muscle_md.content, what="the page's muscle line")
