@@ -632,6 +632,7 @@ def test_muscles_visible_through_the_bones_and_named_on_click(page, tuner, fresh
     page.get_by_text("View", exact=True).first.click()
     app.set_overlay("grf", True)
     sc.muscles.select(None)
+    app.set_camera(client, "Side")
 
 
 def _time_input(page, app):
