@@ -39,6 +39,7 @@ from .scene import GaitScene
 from .sim import RECORD_DT, SimRunner, SimUpdate
 from .tuner_state import OptimizeForm, TunerState
 from .validation import InputError, check_choice, check_number, short_repr
+from .warmup import KernelWarmup
 
 FPS = 40  # render loop rate (frames sent per second while playing)
 CAMERAS = {  # view -> (camera position, look-at point), m
@@ -117,6 +118,8 @@ class TunerApp:
         if first.name not in self.library.names() or os.sep in preset or preset.endswith(".toml"):
             self.preset_key = self.library.add(first)  # given as a file path: offer it in the dropdown
         self.state = TunerState(first)
+        # the kernel compiles (first start after an install) or loads from cache while the page is built
+        self.warmup = KernelWarmup(first)
         self.playback = Playback(RECORD_DT)
         self.opt_form = OptimizeForm(duration=min(10.0, self.state.objective.t_max))
         self.push_form = dict(body="torso", force=200.0, direction=0.0, start=2.0, duration=0.2)
@@ -145,8 +148,9 @@ class TunerApp:
         self._force = True      # redraw the scene on the next frame
         self._opt_dirty = True  # refresh the Optimise panel on the next tick
 
-        self.scene = GaitScene(server)
+        self.scene = GaitScene(server, on_pick=self._on_muscle_pick)
         self.guard = MessageGuard(server, on_refuse=self._on_refused)
+        self.guard.allow_click(self.scene.muscles.handle)
         self.panels = Panels(server, self)  # subscribes to self.events; the app never touches its widgets
         self.guard.install()
         self.events.emit("settings")
@@ -247,9 +251,8 @@ class TunerApp:
             self.probe.cancel()
             self.events.emit("dirty", self.state.dirty_text())
             self.events.emit("changes", self.state.changes_markdown(), self.undo_depth())
-            self.events.emit("summary", "*simulating…*" if self.runner.warm else
-                             "*warming up: the simulation kernel compiles on the first run after an install "
-                             "(later starts reuse its cache)…*")
+            self.events.emit("summary", "*simulating…*" if self.warmup.ready or self.runner.warm else
+                             "*simulating as soon as the kernel has warmed up…*")
             self.runner.request(self.state.snapshot())
 
     @_locked
@@ -320,11 +323,25 @@ class TunerApp:
                     "rewards gaits that fall just after the window.")
         return ""
 
+    def kernel_status(self) -> dict:
+        """The kernel warm-up's state ('warming', 'ready', 'failed'), its seconds and the page's line."""
+        w = self.warmup
+        return {"state": w.state, "seconds": round(w.elapsed(), 3), "error": w.error, "text": w.text()}
+
     def preset_names(self) -> list[str]:
         return self.library.names()
 
     @_locked
+    def reload_preset(self) -> None:
+        """Reset to the loaded preset read again (from its file, so edits there are picked up):
+        parameters, initial state and objective; undoable, so nothing is asked first."""
+        self.state.reset_all(self.library.load(self.preset_key))
+        self.events.emit("settings")
+        self._restart()
+
+    @_locked
     def load_preset_name(self, name: Any) -> None:
+        """Load a preset from the dropdown as a fresh start (its undo history is dropped)."""
         name = check_choice(name, self.library.names(), "preset")
         self.state.load(self.library.load(name))
         self.preset_key = name
@@ -489,6 +506,21 @@ class TunerApp:
             raise InputError(f"follow = {short_repr(v)} is not true/false")
         self.scene.follow = v
         self._force = True
+
+    def _on_muscle_pick(self, client, muscle: int | None) -> None:
+        """A click on the muscles in the 3D view: name the muscle in the page (and on the model)."""
+        self._force = True  # draw the label now, also while paused
+        self.events.emit("muscle", self.muscle_text())
+
+    def muscle_text(self) -> str:
+        """The page's line about the muscle last clicked in the 3D view."""
+        from .muscles3d import muscle_title
+
+        sel = self.scene.selected_muscle()
+        if sel is None:
+            return "*Click a muscle in the 3D view to name it.*"
+        name, a = sel
+        return f"Muscle: **{name}** · {muscle_title(name)} · activation {a:.2f} when clicked"
 
     def set_overlay(self, which: str, v: Any) -> None:
         if not isinstance(v, bool):

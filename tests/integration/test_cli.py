@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import subprocess
 import sys
 import tomllib
@@ -40,6 +41,19 @@ def test_simulate_json_summary(simulated):
     assert s["cost"] == pytest.approx(100 * (abs(1 - v / 1.2) + 1 - s["t_sim"] / 2.0) + 1000 * j_act, rel=1e-9)
 
 
+def test_short_run_says_too_short_to_classify_not_stand():
+    """walk_fwd walks, but 3 s leave 2 s after the skipped first third: one stride, no class."""
+    js = json.loads(cli("simulate", "walk_fwd", "--duration", "3", "--json").stdout)
+    assert not js["fell"] and js["velocity"] > 1.0
+    assert js["gait"] == "too short to classify" and js["strides_analysed"] < js["strides_needed"] == 2
+    assert js["gait_note"].startswith("too short to classify (needs 2 strides")
+    line = cli("simulate", "walk_fwd", "--duration", "3").stdout.splitlines()[0]
+    assert "too short to classify" in line and "stand" not in line
+    # the duration it suggests is enough: the same preset then classifies as a walk
+    n = int(re.search(r"simulate (\d+) s or more", js["gait_note"]).group(1))
+    assert json.loads(cli("simulate", "walk_fwd", "--duration", str(n), "--json").stdout)["gait"] == "walk"
+
+
 def test_simulate_is_deterministic(simulated):
     s, _ = simulated
     again = json.loads(cli("simulate", "initial_mean", "--duration", "2", "--json").stdout)
@@ -71,7 +85,8 @@ def test_rrd_has_signals_and_blueprint(simulated):
     _, d = simulated
     rd = RrdReader(str(d / "run.rrd"))
     summary = rd.store().summary()
-    for entity in ("/activation/soleus_r", "/fiber_length/vasti_l", "/force/tib_ant_r", "/grf/r_y", "/joint_angle/knee_angle_r"):
+    for entity in ("/muscles/soleus_r/activation", "/muscles/vasti_l/fiber_length", "/muscles/tib_ant_r/force",
+                   "/muscles/gastroc_r/excitation", "/grf/r_y", "/joint_angle/knee_angle_r"):
         assert entity in summary
     assert "sim_time" in summary
     assert len(rd.blueprints()) == 1
@@ -177,11 +192,41 @@ def test_report_writes_figures_and_refuses_to_replace_them(tmp_path):
     cli("report", "initial_mean", "--duration", "1", "--out", str(out))
     rows = json.loads((out / "report.json").read_text())
     assert rows["initial_mean"]["t_max"] == 1.0 and (out / "initial_mean_cycle.png").read_bytes()[:4] == b"\x89PNG"
+    # it falls before a full gait cycle: the report and the figure say so (one short panel, not eight empty ones)
+    note = rows["initial_mean"]["figure_note"]
+    assert note.startswith("no complete gait cycle after the first third") and "it falls at t = " in note
+    from PIL import Image
+    w, h = Image.open(out / "initial_mean_cycle.png").size
+    assert h < w / 4, (w, h)
     r = cli("report", "initial_mean", "--duration", "1", "--out", str(out), check=False)
     err = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(err) == 1 and "exists; add --force" in err[0], err
     cli("report", "initial_mean", "--duration", "1", "--out", str(out), "--force")
     assert sorted(p.name for p in out.iterdir()) == ["initial_mean_cycle.png", "report.json"]
+
+
+def test_cycle_figure_has_curves_only_when_there_is_a_cycle():
+    """A walk with cycles gets 8 panels of finite curves; a run that falls first gets one panel
+    with the reason in words and no plotted line."""
+    import matplotlib.pyplot as plt
+
+    from app.report_cmd import cycle_figure
+    from reflexcore.preset import load_preset, objective_for
+    from reflexcore.simulator import simulate
+    from reflexcore.summary import summarize
+
+    figs = {}
+    for name, dur in (("walk_fwd", 6.0), ("initial_mean", 1.0)):
+        p = load_preset(name)
+        r = simulate(p.params, p.qpos_si(), p.qvel_si(), dur, physics=p.physics)
+        figs[name] = cycle_figure(name, r, summarize(r, objective_for(p, dur)))
+    walk, fall = figs["walk_fwd"], figs["initial_mean"]
+    assert len(walk.axes) == 8
+    assert all(np.isfinite(ln.get_ydata()).all() for ax in walk.axes for ln in ax.get_lines())
+    assert len(fall.axes) == 1 and not fall.axes[0].axison and not fall.axes[0].get_lines()
+    words = " ".join(t.get_text() for t in fall.axes[0].texts)
+    assert "no complete gait cycle" in words and "it falls at t = " in words
+    plt.close("all")
 
 
 def test_cli_refuses_bad_presets_in_one_line_with_exit_2(tmp_path):
