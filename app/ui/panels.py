@@ -58,7 +58,7 @@ class Panels:
         with gui.add_folder("View", expand_by_default=False):
             self.follow = gui.add_checkbox("Follow pelvis", initial_value=True)
             self.show_muscles = gui.add_checkbox("Muscles", initial_value=True)
-            gui.add_markdown("Muscle colour = activation: 🟦 0 · 🟪 0.5 · 🟥 1 (bones see-through)")
+            gui.add_markdown("Muscle colour = activation: blue 0 · purple 0.5 · red 1 (bones see-through)")
             self.muscle_md = gui.add_markdown(app.muscle_text())
             self.show_grf = gui.add_checkbox("GRF arrows", initial_value=True)
             self.camera = gui.add_button_group("Camera", ("Side", "Front", "Back", "Oblique"))
