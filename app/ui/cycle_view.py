@@ -10,11 +10,20 @@ import viser
 import viser.uplot as up
 
 from reflexcore import gait
-from reflexcore.summary import CURVES, reference_kind
+from reflexcore.summary import CURVES, no_cycle_text, reference_kind
 
 from .validation import check_choice
 
 UNITS = {"hip": "deg", "knee": "deg", "ankle": "deg", "grf": "BW"}
+
+
+def no_cycle_reason(rollout) -> str:
+    """Why the run has no cycle to compare: the same line as `reflexgait report`'s figure note."""
+    g = gait.analyze(rollout.time, rollout.coords, rollout.grf, rollout.com, rollout.body_weight, rollout.fell)
+    s = {"fell": rollout.status == "fell", "diverged": rollout.status == "diverged", "t_sim": rollout.t_sim,
+         "gait": g.gait_class,
+         "gait_note": gait.too_short_text(g.n_strides, g.stride_duration) if g.gait_class == gait.TOO_SHORT else None}
+    return no_cycle_text(s, g.t_start, len(g.analysed_strikes_r))
 
 
 def cycle_data(rollout) -> dict | None:
@@ -49,6 +58,7 @@ class CycleChart:
         self.server = server
         self.curve = "knee"
         self.data: dict | None = None
+        self.reason: str | None = None
         with gui.add_folder("Gait cycle vs human", expand_by_default=False):
             self.dropdown = gui.add_dropdown("Curve", CURVES, initial_value=self.curve)
             self.note = gui.add_markdown("*waiting for the full run*")
@@ -68,6 +78,7 @@ class CycleChart:
 
     def show(self, rollout) -> None:
         self.data = cycle_data(rollout) if rollout is not None else None
+        self.reason = no_cycle_reason(rollout) if rollout is not None and self.data is None else None
         self._draw()
 
     def _draw(self) -> None:
@@ -76,7 +87,7 @@ class CycleChart:
             if d is None:
                 z = np.zeros(0)
                 self.plot.data = (z, z, z, z, z)
-                self.note.content = "*no complete gait cycle in this run (it falls or stands): nothing to compare*"
+                self.note.content = f"*{self.reason or 'no complete gait cycle in this run'}: nothing to compare*"
                 return
             c = d[self.curve]
             self.plot.data = (c["pct"], c["mean"], c["lo"], c["hi"], c["ref"])

@@ -40,3 +40,23 @@ def test_no_cycle_no_chart():
     p = load_preset("walk_fwd")
     r = simulate(p.params, p.qpos_si(), p.qvel_si(), 0.8)  # shorter than the analysis' skip
     assert cycle_data(r) is None
+
+
+@pytest.mark.parametrize("name, duration, words", [
+    ("initial_mean", 5.0, "it falls at t = 0.8"),   # falls before a cycle
+    ("walk_fwd", 3.0, "too short to classify"),     # walks, but too short to have two strikes analysed
+])
+def test_no_cycle_reason_is_the_reports(name, duration, words):
+    """The page says why there is no cycle with the same line as `reflexgait report`'s figure note."""
+    from app.report_cmd import cycle_note
+    from app.ui.cycle_view import cycle_data, no_cycle_reason
+    from reflexcore.preset import objective_for
+    from reflexcore.simulator import simulate
+    from reflexcore.summary import summarize
+
+    p = load_preset(name)
+    r = simulate(p.params, p.qpos_si(), p.qvel_si(), duration, physics=p.physics)
+    assert cycle_data(r) is None
+    reason = no_cycle_reason(r)
+    assert reason == cycle_note(r, summarize(r, objective_for(p, duration)))
+    assert words in reason
