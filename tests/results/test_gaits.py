@@ -81,7 +81,7 @@ def thirty_seconds():
     out = {}
     for name in ROWS:
         p = load_preset(name)
-        r = simulate(p.params, p.qpos_si(), p.qvel_si(), p.objective.t_max)
+        r = simulate(p.params, p.qpos_si(), p.qvel_si(), p.objective.t_max, physics=p.physics)
         out[name] = summarize(r, p.objective)
     return out
 
@@ -123,3 +123,17 @@ def test_the_run_runs_with_flight_and_the_papers_stride(thirty_seconds):
     assert s["flight"] > 0.2 and s["double_support"] < 0.005, s  # README: 29 %, none
     assert abs(s["phase_lr"] - 0.5) < 0.05, s["phase_lr"]
     assert 1.75 < s["stride_length"] < 2.05 and 0.55 < s["stride_duration"] < 0.68, s
+
+
+def test_the_paper_physics_walker_is_what_its_description_says():
+    """walk_fwd_paper (README, 'Gait presets'): found on the paper's physics and played there; walks
+    more than 6 s near the target speed before it falls (not yet a gait), and on MuJoCo's contact
+    its parameters fall sooner."""
+    from reflexcore.physics import LEGACY, PAPER
+    p = load_preset("walk_fwd_paper")
+    assert p.physics == PAPER and p.objective == TABLE3["walk_fwd"]
+    s = summarize(simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics), p.objective)
+    assert s["fell"] and 6.0 < s["t_sim"] < 30.0, s["t_sim"]
+    assert 1.0 < s["v_mean_objective"] < 1.4, s["v_mean_objective"]
+    legacy = simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=LEGACY)
+    assert legacy.fell and legacy.t_sim < s["t_sim"]
