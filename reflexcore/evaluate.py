@@ -61,9 +61,6 @@ def simulator(n: int, timestep: float, physics: Physics = LEGACY) -> Iterator[Ba
             _SIMS[key].append(sim)
 
 
-# Largest batch one thread steps at a time (see run_population).
-MAX_CHUNK = 16
-
 _POOLS: dict[int, ThreadPoolExecutor] = {}
 _POOLS_LOCK = threading.Lock()
 
@@ -97,14 +94,7 @@ def run_population(P, coords, velocities, *, t_end: float, effort_window, timest
     C = np.broadcast_to(np.asarray(coords, float), (P.shape[0], len(COORDS)))
     V = np.broadcast_to(np.asarray(velocities, float), (P.shape[0], len(COORDS)))
 
-    def one(shard):
-        # a shard runs as consecutive chunks of <= MAX_CHUNK simulations, so one chunk's MjData and
-        # kernel state stay in cache while it steps (results do not depend on the chunking)
-        parts_ = [slice(shard.start + c.start, shard.start + c.stop)
-                  for c in shards(shard.stop - shard.start, -(-(shard.stop - shard.start) // MAX_CHUNK))]
-        return _join([chunk(sl) for sl in parts_])
-
-    def chunk(sl):
+    def one(sl):
         with simulator(sl.stop - sl.start, timestep, physics) as sim:
             sim.reset(P[sl], C[sl], V[sl], t_end=t_end, effort_window=effort_window, record_dt=None)
             if late_from is None:
@@ -116,18 +106,13 @@ def run_population(P, coords, velocities, *, t_end: float, effort_window, timest
             return res, sim.com[:, root, 0] - x_late
 
     if len(parts) == 1:
-        return one(parts[0])
-    return _join(list(_pool(len(parts)).map(one, parts)))
-
-
-def _join(results: list) -> tuple[BatchResult, np.ndarray | None]:
-    """One (BatchResult, late distances or None) from consecutive parts' results, in order."""
-    if len(results) == 1:
-        return results[0]
+        results = [one(parts[0])]
+    else:
+        results = list(_pool(len(parts)).map(one, parts))
     cat = lambda name: np.concatenate([getattr(r, name) for r, _ in results])
     res = BatchResult(cat("status"), cat("t_sim"), cat("distance"), cat("effort"),
                       [m for r, _ in results for m in r.messages])
-    return res, (None if results[0][1] is None else np.concatenate([d for _, d in results]))
+    return res, (None if late_from is None else np.concatenate([d for _, d in results]))
 
 
 def evaluate_batch(params, preset: Preset, *, duration: float | None = None, timestep: float = DEFAULT_TIMESTEP,
