@@ -11,7 +11,7 @@ from reflexcore.names import MUSCLE_BASES, N_PER_LEG
 from reflexcore.pathway import KEY_OF_BASE
 from reflexcore.preset import list_presets, load_preset, objective_for
 from reflexcore.simulator import simulate
-from reflexcore.summary import summarize
+from reflexcore.summary import no_cycle_reason, summarize
 
 from .outputs import OutputError, atomic_output, check_output, write_text
 
@@ -101,15 +101,6 @@ def figure(name: str, r, s: dict, out: Path) -> Path:
     return path
 
 
-def cycle_note(r, s: dict) -> str | None:
-    """Why the run has no cycle figure (reflexcore.summary.no_cycle_text), or None when it has one."""
-    from reflexcore.summary import no_cycle_text
-
-    g = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell)
-    strikes = g.analysed_strikes_r
-    return None if len(strikes) >= 2 else no_cycle_text(s, g.t_start, len(strikes))
-
-
 def fmt(v, spec=".2f") -> str:
     return "-" if v is None else format(v, spec)
 
@@ -132,7 +123,7 @@ def run(args) -> int:
         r = simulate(p.params, p.qpos_si(), p.qvel_si(), obj.t_max, physics=p.physics)
         s = summarize(r, obj)
         s["figure"] = str(figure(p.name, r, s, out))
-        s["figure_note"] = cycle_note(r, s)
+        s["figure_note"] = no_cycle_reason(r)
         rows.append((p.name, s))
     print("Table 1 (measured; paper's value in brackets)")
     print("| preset | fell | gait | velocity (m/s) | stride length (m) | stride duration (s) | J |")

@@ -50,7 +50,7 @@ def summarize(r: Rollout, objective: Objective) -> dict:
         "n_strides": g.n_strides_r,
         "strides_analysed": g.n_strides,
         "strides_needed": gait.MIN_STRIDES,
-        "gait_note": gait.too_short_text(g.n_strides, g.stride_duration) if g.gait_class == gait.TOO_SHORT else None,
+        "gait_note": gait_note(g),
         "cost": j,
         "j_vel": j_vel,
         "j_act": j_act,
@@ -68,6 +68,11 @@ def summarize(r: Rollout, objective: Objective) -> dict:
         out[f"R_{name}"] = R
         out[f"shift_{name}"] = shift
     return {k: _clean(float(v)) if isinstance(v, (float, np.floating)) else v for k, v in out.items()}
+
+
+def gait_note(g: gait.GaitSummary) -> str | None:
+    """What a run too short to classify needs (reflexcore.gait.too_short_text), else None."""
+    return gait.too_short_text(g.n_strides, g.stride_duration) if g.gait_class == gait.TOO_SHORT else None
 
 
 def too_short_line(s: Mapping) -> str | None:
@@ -110,3 +115,15 @@ def no_cycle_text(s: Mapping, t_start: float, n_strikes: int) -> str:
     else:
         why = f"it moves without a regular right-leg stride in {s['t_sim']:.2f} s"
     return f"{need}: {why}"
+
+
+def no_cycle_reason(r: Rollout, g: gait.GaitSummary | None = None) -> str | None:
+    """no_cycle_text for rollout r when it has fewer than two analysed right heel strikes, else None:
+    the line the report's figure note and the page's gait-cycle chart show. g: r's gait analysis."""
+    g = g or gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell)
+    strikes = g.analysed_strikes_r
+    if len(strikes) >= 2:
+        return None
+    s = {"fell": bool(r.fell), "diverged": bool(r.diverged), "t_sim": r.t_sim, "gait": g.gait_class,
+         "gait_note": gait_note(g)}
+    return no_cycle_text(s, g.t_start, len(strikes))

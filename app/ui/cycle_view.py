@@ -10,20 +10,11 @@ import viser
 import viser.uplot as up
 
 from reflexcore import gait
-from reflexcore.summary import CURVES, no_cycle_text, reference_kind
+from reflexcore.summary import CURVES, no_cycle_reason, reference_kind
 
 from .validation import check_choice
 
 UNITS = {"hip": "deg", "knee": "deg", "ankle": "deg", "grf": "BW"}
-
-
-def no_cycle_reason(rollout) -> str:
-    """Why the run has no cycle to compare: the same line as `reflexgait report`'s figure note."""
-    g = gait.analyze(rollout.time, rollout.coords, rollout.grf, rollout.com, rollout.body_weight, rollout.fell)
-    s = {"fell": rollout.status == "fell", "diverged": rollout.status == "diverged", "t_sim": rollout.t_sim,
-         "gait": g.gait_class,
-         "gait_note": gait.too_short_text(g.n_strides, g.stride_duration) if g.gait_class == gait.TOO_SHORT else None}
-    return no_cycle_text(s, g.t_start, len(g.analysed_strikes_r))
 
 
 def cycle_data(rollout) -> dict | None:

@@ -47,16 +47,18 @@ def test_no_cycle_no_chart():
     ("walk_fwd", 3.0, "too short to classify"),     # walks, but too short to have two strikes analysed
 ])
 def test_no_cycle_reason_is_the_reports(name, duration, words):
-    """The page says why there is no cycle with the same line as `reflexgait report`'s figure note."""
-    from app.report_cmd import cycle_note
-    from app.ui.cycle_view import cycle_data, no_cycle_reason
+    """The page and `reflexgait report` say why there is no cycle with one line, built from the
+    rollout alone; it is no_cycle_text of the run's full summary."""
+    from app.ui.cycle_view import cycle_data
+    from reflexcore import gait
     from reflexcore.preset import objective_for
     from reflexcore.simulator import simulate
-    from reflexcore.summary import summarize
+    from reflexcore.summary import no_cycle_reason, no_cycle_text, summarize
 
     p = load_preset(name)
     r = simulate(p.params, p.qpos_si(), p.qvel_si(), duration, physics=p.physics)
     assert cycle_data(r) is None
     reason = no_cycle_reason(r)
-    assert reason == cycle_note(r, summarize(r, objective_for(p, duration)))
+    g = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell)
+    assert reason == no_cycle_text(summarize(r, objective_for(p, duration)), g.t_start, len(g.analysed_strikes_r))
     assert words in reason
