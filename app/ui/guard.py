@@ -20,7 +20,7 @@ from typing import Any, Callable
 import viser
 from viser import _messages
 
-from .validation import InputError, check_choice, check_int, check_number, check_vector3, short_repr
+from .validation import InputError, check_choice, check_click, check_int, check_number, short_repr
 
 MAX_TEXT = 200               # characters of a text field
 MAX_UPLOAD_BYTES = 1_000_000  # an uploaded file (preset) larger than this is refused unread
@@ -200,11 +200,7 @@ class MessageGuard:
         if not isinstance(m.name, str) or m.name not in self.clicks:
             return None  # a node nobody made clickable: viser would ignore it too
         try:
-            check_vector3(m.ray_origin, "click ray origin")
-            check_vector3(m.ray_direction, "click ray direction", nonzero=True)
-            i = m.instance_index
-            if i is not None and (not isinstance(i, int) or isinstance(i, bool) or not 0 <= i < 1_000_000):
-                raise InputError(f"click instance index {short_repr(i)} is not a whole number in [0, 1e6)")
+            check_click(m.ray_origin, m.ray_direction, m.instance_index)
         except InputError as e:
             self.refuse(client_id, str(e))
             return None

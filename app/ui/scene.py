@@ -184,16 +184,12 @@ class GaitScene:
 
     def _clicked(self, event) -> None:
         """A click on the muscle tubes: validate what the browser sent, pick the muscle, tell on_pick."""
-        from .validation import InputError, check_vector3
+        from .validation import InputError, check_click
 
         try:
-            origin = check_vector3(event.ray_origin, "click ray origin")
-            direction = check_vector3(event.ray_direction, "click ray direction", nonzero=True)
-            inst = event.instance_index
-            if inst is not None and (not isinstance(inst, int) or isinstance(inst, bool)):
-                raise InputError("click instance index is not a whole number")
+            origin, direction, inst = check_click(event.ray_origin, event.ray_direction, event.instance_index)
         except InputError:
-            return  # a malformed click picks nothing
+            return  # a malformed click picks nothing (the guard refuses it before it gets here)
         with self.lock:
             muscle = self.muscles.pick(inst, origin, direction)
             self.muscles.select(muscle)

@@ -48,6 +48,17 @@ def check_vector3(value: Any, what: str, *, nonzero: bool = False, limit: float 
     return a
 
 
+def check_click(origin: Any, direction: Any, instance: Any) -> tuple[np.ndarray, np.ndarray, int | None]:
+    """A 3D-scene click as a browser sends it: (ray origin, ray direction (nonzero), instance index
+    (None or a whole number in [0, 1e6))), else InputError."""
+    o = check_vector3(origin, "click ray origin")
+    d = check_vector3(direction, "click ray direction", nonzero=True)
+    if instance is not None and (not isinstance(instance, int) or isinstance(instance, bool)
+                                 or not 0 <= instance < 1_000_000):
+        raise InputError(f"click instance index {short_repr(instance)} is not a whole number in [0, 1e6)")
+    return o, d, instance
+
+
 def check_number(value: Any, lo: float, hi: float, what: str, unit: str = "", *,
                  lo_open: bool = False) -> float:
     """float(value) if it is a finite number in [lo, hi] ((lo, hi] with lo_open), else InputError."""
