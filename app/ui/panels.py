@@ -186,7 +186,7 @@ class Panels:
     def _build_presets(self) -> None:
         gui, app = self.server.gui, self.app
         with gui.add_folder("Preset", expand_by_default=True):
-            options, value = preset_choices(app.preset_names(), app.preset_key, app.is_dirty())
+            options, value = self._preset_choices()
             self.preset_dd = gui.add_dropdown("Preset", options, initial_value=value,
                                               hint="choose the loaded preset again to reset to it (undoable)")
             self.dirty_md = gui.add_markdown("")
@@ -239,12 +239,16 @@ class Panels:
         self._ask(name)
         restore(self.preset_dd, self._preset_value())  # the dropdown shows what is loaded until confirmed
 
+    def _preset_choices(self) -> tuple[tuple[str, ...], str]:
+        """preset_choices for the app's presets, loaded preset and its unsaved changes."""
+        return preset_choices(self.app.preset_names(), self.app.preset_key, self.app.is_dirty())
+
     def _preset_value(self) -> str:
-        return preset_choices(self.app.preset_names(), self.app.preset_key, self.app.is_dirty())[1]
+        return self._preset_choices()[1]
 
     def _show_preset(self) -> None:
         """The dropdown's entries and value for the loaded preset and whether it was modified."""
-        options, value = preset_choices(self.app.preset_names(), self.app.preset_key, self.app.is_dirty())
+        options, value = self._preset_choices()
         with self.server.atomic():
             if tuple(self.preset_dd.options) != options:
                 self.preset_dd.options = options
