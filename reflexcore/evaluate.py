@@ -34,6 +34,7 @@ class Evaluation:
     effort: np.ndarray
     status: np.ndarray     # kernel status codes
     late_distance: np.ndarray | None = None  # m: COM x travel over [late_from, end] (evaluate_batch), else None
+    com_track: np.ndarray | None = None  # (N, S) m: whole-body COM x every TRACK_DT s from t = 0, NaN once ended
 
     @property
     def fell(self) -> np.ndarray:
@@ -73,6 +74,9 @@ def _pool(n: int) -> ThreadPoolExecutor:
         return _POOLS[n]
 
 
+TRACK_DT = 0.5  # s: interval of Evaluation.com_track (every 500 steps at 1 ms)
+
+
 def shards(n: int, k: int) -> list[slice]:
     """Split n candidates into k contiguous, nearly equal shards."""
     k = max(1, min(k, n))
@@ -88,7 +92,8 @@ def run_population(P, coords, velocities, *, t_end: float, effort_window, timest
     deterministic and independent of its shard, so results never depend on nthread. With late_from
     (s, < t_end) it also returns how far the whole-body COM moves (x, m) from that time to the end
     ((N,); 0 for a simulation that ended before it): what gait.analyze's velocity measures, on the
-    limit cycle and without the start-up transient that the objective's d includes.
+    limit cycle and without the start-up transient that the objective's d includes. Returns
+    (BatchResult, late travel or None, COM track (N, S): x (m) every TRACK_DT s, NaN once ended).
     """
     parts = shards(P.shape[0], nthread)
     C = np.broadcast_to(np.asarray(coords, float), (P.shape[0], len(COORDS)))
@@ -97,22 +102,40 @@ def run_population(P, coords, velocities, *, t_end: float, effort_window, timest
     def one(sl):
         with simulator(sl.stop - sl.start, timestep, physics) as sim:
             sim.reset(P[sl], C[sl], V[sl], t_end=t_end, effort_window=effort_window, record_dt=None)
-            if late_from is None:
-                return sim.run(), None
-            sim.step(int(round(late_from / sim.dt)))
-            root = sim.lay.root_body
-            x_late = sim.com[:, root, 0].copy()  # a simulation that has ended keeps its last state
-            res = sim.run()
-            return res, sim.com[:, root, 0] - x_late
+            return _track(sim, late_from)
 
     if len(parts) == 1:
         results = [one(parts[0])]
     else:
         results = list(_pool(len(parts)).map(one, parts))
-    cat = lambda name: np.concatenate([getattr(r, name) for r, _ in results])
+    cat = lambda name: np.concatenate([getattr(r, name) for r, _, _ in results])
     res = BatchResult(cat("status"), cat("t_sim"), cat("distance"), cat("effort"),
-                      [m for r, _ in results for m in r.messages])
-    return res, (None if late_from is None else np.concatenate([d for _, d in results]))
+                      [m for r, _, _ in results for m in r.messages])
+    late = None if late_from is None else np.concatenate([d for _, d, _ in results])
+    return res, late, np.concatenate([tr for _, _, tr in results])
+
+
+def _track(sim: BatchSimulator, late_from: float | None):
+    """Run sim to the end, sampling the whole-body COM x every TRACK_DT s (NaN once a simulation has
+    ended) and, with late_from, its travel from then on. Stepping in pieces changes no result."""
+    total = int(round(sim.t_end / sim.dt))
+    every = int(round(TRACK_DT / sim.dt))
+    late_step = None if late_from is None else int(round(late_from / sim.dt))
+    marks = sorted(set(range(every, total + 1, every)) | ({late_step} if late_step else set()))
+    root = sim.lay.root_body
+    track = np.full((sim.nsim, total // every + 1), np.nan)
+    track[:, 0] = sim.com[:, root, 0]
+    x_late, k = None, 0
+    for mark in marks:
+        sim.step(mark - k)
+        k = mark
+        if mark == late_step:
+            x_late = sim.com[:, root, 0].copy()  # a simulation that has ended keeps its last state
+        if mark % every == 0:
+            alive = sim.kstep == k
+            track[alive, mark // every] = sim.com[alive, root, 0]
+    res = sim.run()
+    return res, (None if x_late is None else sim.com[:, root, 0] - x_late), track
 
 
 def evaluate_batch(params, preset: Preset, *, duration: float | None = None, timestep: float = DEFAULT_TIMESTEP,
@@ -127,10 +150,10 @@ def evaluate_batch(params, preset: Preset, *, duration: float | None = None, tim
     obj = objective_for(preset, duration)
     if late_from is not None and not 0 < late_from < obj.t_max:
         raise ValueError(f"late_from = {late_from} out of range (0, t_max = {obj.t_max:g}) s")
-    res, late = run_population(P, preset.qpos_si() if coords is None else coords,
+    res, late, track = run_population(P, preset.qpos_si() if coords is None else coords,
                                preset.qvel_si() if velocities is None else velocities, t_end=obj.t_max,
                                effort_window=effort_window(obj.t_max), timestep=timestep,
                                nthread=nthread or default_threads(), late_from=late_from, physics=preset.physics)
     j, jv, ja = cost_terms(res.distance, res.t_sim, res.effort, obj)
     return Evaluation(np.atleast_1d(j), np.atleast_1d(jv), np.atleast_1d(ja), res.distance, res.t_sim, res.effort,
-                      res.status, late)
+                      res.status, late, track)

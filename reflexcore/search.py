@@ -23,6 +23,9 @@ fraction of that v_tgt (speed_fraction 0.5 with early_v_tgt 3 asks for 1.5 m/s).
 late_speed T0 measures the speed of those stages from T0 (s) on: the whole-body COM's travel over
 [T0, end], which is what `reflexgait simulate`'s velocity (over whole strides after the first third)
 measures, rather than d / t_max with its start-up transient.
+steady_speed T0 instead takes the mean of |1 - v/v_tgt| over consecutive 1 s windows from T0 on
+(steady_speed_error): an average over a gait that speeds up and falls can sit on the target, its
+windows cannot.
 stride_criterion makes the criterion that velocity itself (gait analysis of a recorded run).
 
 Options are SearchPlan's fields (the command line tools/staged_search.py spells them --field-name);
@@ -43,7 +46,7 @@ import numpy as np
 
 from . import gait, pathway, stability
 from .atomic import atomic_write
-from .evaluate import evaluate_batch
+from .evaluate import TRACK_DT, evaluate_batch
 from .names import COORDS
 from .objective import PENALTY, cost_terms
 from .optimize import OptimizeSettings, load_checkpoint, optimize
@@ -69,15 +72,38 @@ def good_enough(preset, params, t_max: float, fraction: float, stride: bool = Fa
     return bool(t_sim >= t_max - 1e-6 and sign * v >= need), t_sim, v, j
 
 
-def speed_shaped(obj, weight: float, late_from: float | None = None):
+STEADY_WINDOW = 1.0  # s: length of the windows of steady_speed_error
+
+
+def steady_speed_error(track, v_tgt: float, t0: float, window: float = STEADY_WINDOW) -> np.ndarray:
+    """(N,) mean over consecutive `window`-s windows from t0 (s) of |1 - v_w / v_tgt|, v_w the whole-body
+    COM's mean speed over the window (Evaluation.com_track); only windows a simulation lived through
+    count, NaN where there is none. A gait that speeds up from 1.0 to 1.7 m/s before it falls averages
+    1.2 m/s but scores about 0.2 here; a steady 1.2 m/s scores 0."""
+    track = np.atleast_2d(np.asarray(track, float))
+    w = int(round(window / TRACK_DT))
+    i0 = int(round(t0 / TRACK_DT))
+    starts = np.arange(i0, track.shape[1] - w, w)
+    if starts.size == 0:
+        return np.full(track.shape[0], np.nan)
+    v = (track[:, starts + w] - track[:, starts]) / window
+    err = np.abs(1.0 - v / v_tgt)
+    n = np.sum(np.isfinite(err), axis=1)
+    total = np.nansum(err, axis=1)
+    return np.where(n > 0, total / np.maximum(n, 1), np.nan)
+
+
+def speed_shaped(obj, weight: float, late_from: float | None = None, steady_from: float | None = None):
     """A score(P, evaluation) for optimize(): the sv = 0 cost with its speed term weighted by `weight`.
     With late_from (s) the speed is the COM's over [late_from, end] (ev.late_distance) for a candidate
-    that lasts > late_from + 2 s, the objective's v_mean otherwise.
+    that lasts > late_from + 2 s, the objective's v_mean otherwise. With steady_from (s) the speed term is
+    steady_speed_error from that time (for a candidate that lived through one window; the objective's
+    otherwise): a walker that speeds up and falls cannot look on target by its average.
 
     The paper's J_vel = |1 - v_mean/v_tgt| + (1 - t_sim/t_max) ranks a slow survivor (0.36 m/s) above a
     walker at the target speed that falls in the first quarter of t_max; weight K > 1 reverses that, so stages lengthen survival at
     speed. Non-finite outcomes keep the objective's PENALTY. None when it would change nothing."""
-    if obj.sv != 0 or (weight == 1.0 and late_from is None):
+    if obj.sv != 0 or (weight == 1.0 and late_from is None and steady_from is None):
         return None
 
     def score(P, ev):
@@ -88,6 +114,9 @@ def speed_shaped(obj, weight: float, late_from: float | None = None):
             late = t_sim > late_from + 2.0
             v = np.asarray(ev.late_distance, float) / np.where(late, t_sim - late_from, 1.0)
             speed = np.where(late, np.abs(1.0 - v / obj.v_tgt), speed)
+        if steady_from is not None:
+            steady = steady_speed_error(ev.com_track, obj.v_tgt, steady_from)
+            speed = np.where(np.isfinite(steady), steady, speed)
         j = obj.w_vel * (weight * speed + survival)
         return np.where(np.isfinite(j) & (np.asarray(ev.cost) < PENALTY), j, ev.cost)
     return score
@@ -175,7 +204,7 @@ def abandoned_attempts(work: Path, history: list[dict]) -> list[dict]:
 def stage_score(stage_preset, a: "SearchPlan", k: int):
     """The score of a lengthening stage: speed-weighted, averaged over perturbed variants and plus the
     stability terms if asked."""
-    base = speed_shaped(stage_preset.objective, a.speed_weight, a.late_speed)
+    base = speed_shaped(stage_preset.objective, a.speed_weight, a.late_speed, a.steady_speed)
     if a.robust_variants <= 0 and a.stability_weight <= 0:
         return base
     if base is None:
@@ -219,6 +248,7 @@ class SearchPlan:
     early_v_tgt: float | None = None        # sv = +-1 presets: lengthening stages with sv = 0 and this v_tgt
     stability_probes: int = 1
     late_speed: float | None = None         # T0 of speed_shaped's late speed
+    steady_speed: float | None = None       # T0 of speed_shaped's steady speed (windowed speed error)
     stride_criterion: bool = False          # criteria test the velocity over whole strides
 
     def validate(self, start: Preset) -> "SearchPlan":
@@ -245,6 +275,16 @@ class SearchPlan:
                                  f"2 s before the shortest stage's t_max ({shortest:g} s)")
             if start.objective.sv != 0 and self.early_v_tgt is None:
                 raise ValueError(f"late_speed needs target-speed stages: {start.name}'s objective maximises speed "
+                                 f"(sv = {start.objective.sv:+d}), so give early_v_tgt")
+        if self.steady_speed is not None:
+            if self.late_speed is not None:
+                raise ValueError("steady_speed and late_speed are two measures of the speed term: give one")
+            shortest = min(self.stages)
+            if not 0 <= self.steady_speed <= shortest - STEADY_WINDOW:
+                raise ValueError(f"steady_speed = {self.steady_speed} must be in [0, {shortest - STEADY_WINDOW:g}] s: "
+                                 f"one {STEADY_WINDOW:g} s window before the shortest stage's t_max ({shortest:g} s)")
+            if start.objective.sv != 0 and self.early_v_tgt is None:
+                raise ValueError(f"steady_speed needs target-speed stages: {start.name}'s objective maximises speed "
                                  f"(sv = {start.objective.sv:+d}), so give early_v_tgt")
         return self
 

@@ -72,6 +72,9 @@ def main(argv=None) -> int:
     ap.add_argument("--late-speed", type=float, default=None, metavar="T0",
                     help="sv = 0 lengthening stages rank by the COM's speed from T0 s on (the limit cycle's, what "
                          "`reflexgait simulate` reports) instead of d / max(t_sim, 2) (see speed_shaped())")
+    ap.add_argument("--steady-speed", type=float, default=None, metavar="T0",
+                    help="sv = 0 lengthening stages rank by the mean speed error over 1 s windows from T0 s on, so a "
+                         "walker that speeds up before it falls cannot look on target by its average (see speed_shaped())")
     ap.add_argument("--stride-criterion", action="store_true",
                     help="stage criteria test the velocity over whole strides (gait analysis, as `reflexgait simulate`) "
                          "instead of d / t_max")

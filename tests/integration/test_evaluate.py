@@ -7,7 +7,7 @@ import threading
 import numpy as np
 
 from reflexcore import evaluate, pathway
-from reflexcore.preset import load_preset
+from reflexcore.preset import load_preset, objective_for
 
 
 def test_concurrent_calls_do_not_share_a_simulator():
@@ -32,3 +32,18 @@ def test_concurrent_calls_do_not_share_a_simulator():
     assert len({float(ev.cost[0]) for ev in alone}) == len(batches)
     # each simulator is back in the pool, one per call that ran at once
     assert len(evaluate._SIMS[(3, 0.001, walk.physics)]) >= 2
+
+
+def test_com_track_is_the_recorded_com_and_changes_no_result():
+    """Evaluation.com_track: the whole-body COM x every TRACK_DT s equals a recorded run's at the same
+    times (bit for bit), is NaN after a fall, and sampling it leaves cost and fall time as simulate's."""
+    from reflexcore.objective import cost_terms
+    from reflexcore.simulator import simulate
+    w = load_preset("walk_fwd_paper")  # falls at 6.28 s on its physics
+    ev = evaluate.evaluate_batch(w.params[None], w, duration=8.0, nthread=1)
+    r = simulate(w.params, w.qpos_si(), w.qvel_si(), 8.0, physics=w.physics, record_dt=evaluate.TRACK_DT)
+    n = r.com.shape[0]
+    assert ev.t_sim[0] == r.t_sim and ev.distance[0] == r.distance
+    np.testing.assert_array_equal(ev.com_track[0, :n], r.com[:, 0])
+    assert np.all(np.isnan(ev.com_track[0, n:])) and ev.com_track.shape[1] == 17
+    assert ev.cost[0] == cost_terms(r.distance, r.t_sim, r.effort, objective_for(w, 8.0))[0]

@@ -154,6 +154,50 @@ def test_robust_variants_measure_the_late_speed_too(walk):
     np.testing.assert_allclose(got, (base(P, ev) + sum(each)) / 3)
 
 
+@pytest.mark.parametrize("plan, says", [
+    (dict(stages=[6.0, 12.0], steady_speed=5.5), "steady_speed = 5.5 must be in [0, 5] s"),
+    (dict(stages=[6.0], steady_speed=1.0, late_speed=2.0, early_v_tgt=3.0), "steady_speed and late_speed are two measures"),
+    (dict(stages=[30.0], steady_speed=1.0), "steady_speed needs target-speed stages: run's"),
+])
+def test_plan_refuses_a_steady_speed_it_could_not_use(plan, says):
+    """steady_speed needs one whole window before the shortest stage ends, excludes late_speed, and
+    needs target-speed stages."""
+    with pytest.raises(ValueError, match=re.escape(says)):
+        SearchPlan(**plan).validate(load_preset("run"))
+
+
+def test_steady_speed_error_is_the_mean_window_error():
+    """steady_speed_error against its formula on a hand-made track: 1 s windows from t0, only windows a
+    simulation lived through; an accelerating walker whose average is on target scores worse than a
+    steady one, and one with no whole window gets NaN (the score then keeps the objective's term)."""
+    t = np.arange(0, 8.01, evaluate.TRACK_DT)
+    steady = 1.2 * t
+    speeding = np.cumsum(np.r_[0, np.linspace(0.9, 1.5, t.size - 1)]) * evaluate.TRACK_DT  # 0.9 -> 1.5 m/s
+    early_fall = np.where(t <= 1.5, 1.2 * t, np.nan)
+    err = search.steady_speed_error(np.stack([steady, speeding, early_fall]), 1.2, t0=2.0)
+    assert err[0] == pytest.approx(0.0, abs=1e-12)
+    v = (speeding[6::2] - speeding[4:-2:2]) / 1.0  # windows [2, 3], [3, 4], ..., [7, 8]
+    assert err[1] == pytest.approx(np.mean(np.abs(1 - v / 1.2)))
+    assert abs(speeding[-1] / 8.0 - 1.2) < 0.02 and err[1] > 0.1  # on target on average, not per window
+    assert np.isnan(err[2])
+
+
+def test_steady_speed_ranks_a_speeding_walker_below_its_average(walk):
+    """speed_shaped(steady_from=T0) on evaluated runs: walk_fwd_paper speeds up from 1.0 to 1.7 m/s and
+    falls at 6.3 s; its windows' error (about 0.19) replaces the near-zero error of its average speed,
+    and the score is K x that plus the survival term."""
+    w = load_preset("walk_fwd_paper")
+    stage = dataclasses.replace(w, objective=dataclasses.replace(w.objective, t_max=8.0, w_act=0.0))
+    ev = evaluate.evaluate_batch(w.params[None], stage, nthread=1)
+    assert ev.com_track.shape == (1, 17) and 6.0 < ev.t_sim[0] < 6.5
+    average = search.speed_shaped(stage.objective, 4.0)(None, ev)[0]
+    shaped = search.speed_shaped(stage.objective, 4.0, steady_from=1.0)(None, ev)[0]
+    err = search.steady_speed_error(ev.com_track, 1.2, 1.0)[0]
+    assert 0.15 < err < 0.25
+    assert shaped == pytest.approx(100 * (4 * err + 1 - ev.t_sim[0] / 8.0))
+    assert shaped > average + 40
+
+
 def test_stride_criterion_tests_the_velocity_that_simulate_reports():
     """good_enough(stride=True) passes on gait.analyze's velocity over whole strides (the gait rows'),
     not on d / t_max: the shipped run's 30 s d / t_max is below its stride velocity."""
