@@ -137,3 +137,18 @@ def test_the_paper_physics_walker_is_what_its_description_says():
     assert 1.0 < s["v_mean_objective"] < 1.4, s["v_mean_objective"]
     legacy = simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=LEGACY)
     assert legacy.fell and legacy.t_sim < s["t_sim"]
+
+
+def test_the_paper_physics_run_is_what_its_description_says():
+    """run_paper (README, 'Gait presets'): found on the paper's physics and played there; a run for the
+    full 30 s (flight, alternating feet, no double support) between 2.6 m/s and the row's 3.0 m/s, which
+    its parameters do not survive on MuJoCo's contact (falls within 2 s)."""
+    from reflexcore.physics import LEGACY, PAPER
+    p = load_preset("run_paper")
+    assert p.physics == PAPER and p.objective == TABLE3["run"]
+    s = summarize(simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics), p.objective)
+    assert not s["fell"] and s["gait"] == "run", s
+    assert 2.6 < s["velocity"] < 3.0, s["velocity"]
+    assert s["flight"] > 0.1 and s["double_support"] < 0.005 and abs(s["phase_lr"] - 0.5) < 0.05, s
+    legacy = simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=LEGACY)
+    assert legacy.fell and legacy.t_sim < 2.0
