@@ -209,7 +209,7 @@ def test_stride_criterion_tests_the_velocity_that_simulate_reports():
     assert t_d == t_s == 30.0 and v_d < 0.99 * 3.0 <= v_s and not ok_d and ok_s
     from reflexcore.simulator import simulate
     from reflexcore import gait
-    r = simulate(run.params, run.qpos_si(), run.qvel_si(), 30.0)
+    r = simulate(run.params, run.qpos_si(), run.qvel_si(), 30.0, physics=run.physics)
     assert v_s == gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell).mean_velocity
 
 

@@ -116,13 +116,15 @@ def test_walk_fwd_robust_walks_and_outlasts_walk_fwd_under_perturbations():
 
 
 def test_the_run_runs_with_flight_and_the_papers_stride(thirty_seconds):
-    """README ('Gait presets'): the run (its row is tested above) has flight phases and no double
-    support, alternates its feet, and its strides are near the paper's Table 1 run (1.94 m in 0.57 s):
-    measured 1.87 m in 0.62 s, 29 % flight."""
+    """README ('Gait presets'): the run (its row is tested above, on the paper's physics) has flight
+    phases and no double support, alternates its feet, and its strides are near the paper's Table 1
+    run (1.94 m in 0.57 s): measured 1.76 m in 0.58 s, 23 % flight."""
+    from reflexcore.physics import PAPER
+    assert load_preset("run").physics == PAPER
     s = thirty_seconds["run"]
-    assert s["flight"] > 0.2 and s["double_support"] < 0.005, s  # README: 29 %, none
+    assert s["flight"] > 0.15 and s["double_support"] < 0.005, s  # README: 23 %, none
     assert abs(s["phase_lr"] - 0.5) < 0.05, s["phase_lr"]
-    assert 1.75 < s["stride_length"] < 2.05 and 0.55 < s["stride_duration"] < 0.68, s
+    assert 1.65 < s["stride_length"] < 1.95 and 0.54 < s["stride_duration"] < 0.64, s
 
 
 def test_the_paper_physics_walker_is_what_its_description_says():
@@ -139,16 +141,15 @@ def test_the_paper_physics_walker_is_what_its_description_says():
     assert legacy.fell and legacy.t_sim < s["t_sim"]
 
 
-def test_the_paper_physics_run_is_what_its_description_says():
-    """run_paper (README, 'Gait presets'): found on the paper's physics and played there; a run for the
-    full 30 s (flight, alternating feet, no double support) between 2.6 m/s and the row's 3.0 m/s, which
-    its parameters do not survive on MuJoCo's contact (falls within 2 s)."""
+def test_each_run_runs_on_its_own_physics_only():
+    """README ('Gait presets'): run_mujoco, the run found on MuJoCo's contact, still runs 30 s there at
+    >= 3.0 m/s (run class) and falls within 2 s on the paper's physics; run's parameters, found on the
+    paper's physics, fall within 2 s on MuJoCo's contact."""
     from reflexcore.physics import LEGACY, PAPER
-    p = load_preset("run_paper")
-    assert p.physics == PAPER and p.objective == TABLE3["run"]
-    s = summarize(simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics), p.objective)
-    assert not s["fell"] and s["gait"] == "run", s
-    assert 2.6 < s["velocity"] < 3.0, s["velocity"]
-    assert s["flight"] > 0.1 and s["double_support"] < 0.005 and abs(s["phase_lr"] - 0.5) < 0.05, s
-    legacy = simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=LEGACY)
-    assert legacy.fell and legacy.t_sim < 2.0
+    old, new = load_preset("run_mujoco"), load_preset("run")
+    assert old.physics == LEGACY and old.objective == TABLE3["run"]
+    s = summarize(simulate(old.params, old.qpos_si(), old.qvel_si(), 30.0, physics=LEGACY), old.objective)
+    assert not s["fell"] and s["gait"] == "run" and s["velocity"] >= 3.0, s
+    for p, other in ((old, PAPER), (new, LEGACY)):
+        r = simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=other)
+        assert r.fell and r.t_sim < 2.0, (p.name, r.t_sim)

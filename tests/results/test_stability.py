@@ -116,8 +116,9 @@ def test_parameter_neighbourhood_at_zero_sigma_repeats_the_centre_and_is_seeded(
 def test_the_hops_neighbours_all_fall_early_and_the_runs_do_not():
     """README (hop provenance): 48 neighbours at sigma 0.002 (seed 1). hop_bkw's all fall by 5.6 s
     (measured max 5.57 s) although it survives 8.36 s itself: a lucky trajectory, which is why its
-    lengthening stages stall. 20 of run's 48 run the full 30 s, and 47 outlast hop_bkw's longest (median 17.66 s)."""
-    hop, run = load_preset("hop_bkw"), load_preset("run")
+    lengthening stages stall. 20 of run_mujoco's 48 run the full 30 s, and 47 outlast hop_bkw's longest (median
+    17.66 s); both on MuJoCo's contact, where they were found."""
+    hop, run = load_preset("hop_bkw"), load_preset("run_mujoco")
     h = stability.parameter_neighbourhood(hop, hop.params, 0.002, t_end=10.0, nthread=2)
     r = stability.parameter_neighbourhood(run, run.params, 0.002, t_end=30.0, nthread=2)
     assert h[-1] < 6.5 and np.median(h) < 4.5, h
