@@ -121,7 +121,7 @@ def _track(sim: BatchSimulator, late_from: float | None):
     total = int(round(sim.t_end / sim.dt))
     every = int(round(TRACK_DT / sim.dt))
     late_step = None if late_from is None else int(round(late_from / sim.dt))
-    marks = sorted(set(range(every, total + 1, every)) | ({late_step} if late_step else set()))
+    marks = sorted(set(range(every, total + 1, every)) | ({late_step} if late_step is not None else set()))
     root = sim.lay.root_body
     track = np.full((sim.nsim, total // every + 1), np.nan)
     track[:, 0] = sim.com[:, root, 0]

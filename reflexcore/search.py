@@ -273,9 +273,6 @@ class SearchPlan:
             if not 0 < self.late_speed < shortest - 2.0:
                 raise ValueError(f"late_speed = {self.late_speed} must be in (0, {shortest - 2.0:g}) s: more than "
                                  f"2 s before the shortest stage's t_max ({shortest:g} s)")
-            if start.objective.sv != 0 and self.early_v_tgt is None:
-                raise ValueError(f"late_speed needs target-speed stages: {start.name}'s objective maximises speed "
-                                 f"(sv = {start.objective.sv:+d}), so give early_v_tgt")
         if self.steady_speed is not None:
             if self.late_speed is not None:
                 raise ValueError("steady_speed and late_speed are two measures of the speed term: give one")
@@ -283,8 +280,9 @@ class SearchPlan:
             if not 0 <= self.steady_speed <= shortest - STEADY_WINDOW:
                 raise ValueError(f"steady_speed = {self.steady_speed} must be in [0, {shortest - STEADY_WINDOW:g}] s: "
                                  f"one {STEADY_WINDOW:g} s window before the shortest stage's t_max ({shortest:g} s)")
-            if start.objective.sv != 0 and self.early_v_tgt is None:
-                raise ValueError(f"steady_speed needs target-speed stages: {start.name}'s objective maximises speed "
+        for name in ("late_speed", "steady_speed"):  # both replace the speed term of sv = 0 stages
+            if getattr(self, name) is not None and start.objective.sv != 0 and self.early_v_tgt is None:
+                raise ValueError(f"{name} needs target-speed stages: {start.name}'s objective maximises speed "
                                  f"(sv = {start.objective.sv:+d}), so give early_v_tgt")
         return self
 
