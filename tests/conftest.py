@@ -21,6 +21,14 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(getattr(pytest.mark, rel[0]))
 
 
+@pytest.fixture(scope="session")
+def speeding_walker():
+    """tests/data/walk_speeding_paper.toml: a walker on the paper's physics that speeds up from 1.0 to
+    1.7 m/s and falls at 6.28 s (walk_fwd_paper before the steady-speed search)."""
+    from reflexcore.preset import load_preset
+    return load_preset(TESTS / "data" / "walk_speeding_paper.toml")
+
+
 CHROMIUM = os.environ.get("REFLEXGAIT_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking"]
 SCREENSHOTS = Path(__file__).resolve().parent.parent / "artifacts" / "screenshots"

@@ -3,14 +3,11 @@ own simulators, so results equal those of the calls made one after the other."""
 from __future__ import annotations
 
 import threading
-from pathlib import Path
 
 import numpy as np
 
 from reflexcore import evaluate, pathway
 from reflexcore.preset import load_preset, objective_for
-
-SPEEDING = Path(__file__).resolve().parents[1] / "data" / "walk_speeding_paper.toml"  # falls at 6.28 s
 
 
 def test_concurrent_calls_do_not_share_a_simulator():
@@ -37,12 +34,12 @@ def test_concurrent_calls_do_not_share_a_simulator():
     assert len(evaluate._SIMS[(3, 0.001, walk.physics)]) >= 2
 
 
-def test_com_track_is_the_recorded_com_and_changes_no_result():
+def test_com_track_is_the_recorded_com_and_changes_no_result(speeding_walker):
     """Evaluation.com_track: the whole-body COM x every TRACK_DT s equals a recorded run's at the same
     times (bit for bit), is NaN after a fall, and sampling it leaves cost and fall time as simulate's."""
     from reflexcore.objective import cost_terms
     from reflexcore.simulator import simulate
-    w = load_preset(SPEEDING)  # falls at 6.28 s on its physics (tests/data)
+    w = speeding_walker  # falls at 6.28 s on its physics
     ev = evaluate.evaluate_batch(w.params[None], w, duration=8.0, nthread=1)
     r = simulate(w.params, w.qpos_si(), w.qvel_si(), 8.0, physics=w.physics, record_dt=evaluate.TRACK_DT)
     n = r.com.shape[0]

@@ -19,7 +19,6 @@ from reflexcore.search import SearchPlan
 from reflexcore.simulator import BatchSimulator
 
 ROOT = Path(__file__).resolve().parents[2]
-SPEEDING = ROOT / "tests" / "data" / "walk_speeding_paper.toml"
 QUIET = lambda message: None  # noqa: E731 - the search's progress lines are not under test
 
 
@@ -183,11 +182,11 @@ def test_steady_speed_error_is_the_mean_window_error():
     assert np.isnan(err[2])
 
 
-def test_steady_speed_ranks_a_speeding_walker_below_its_average(walk):
+def test_steady_speed_ranks_a_speeding_walker_below_its_average(speeding_walker):
     """speed_shaped(steady_from=T0) on evaluated runs: a walker that speeds up from 1.0 to 1.7 m/s and
     falls at 6.3 s (tests/data); its windows' error (about 0.19) replaces the near-zero error of its average speed,
     and the score is K x that plus the survival term."""
-    w = load_preset(SPEEDING)
+    w = speeding_walker
     stage = dataclasses.replace(w, objective=dataclasses.replace(w.objective, t_max=8.0, w_act=0.0))
     ev = evaluate.evaluate_batch(w.params[None], stage, nthread=1)
     assert ev.com_track.shape == (1, 17) and 6.0 < ev.t_sim[0] < 6.5
