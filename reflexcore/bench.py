@@ -89,7 +89,7 @@ def batch_us_per_sim_step(P, preset: Preset, timestep: float, steps: int, repeat
     t_end = steps * timestep
     for _ in range(repeats):
         t0 = time.perf_counter()
-        res, _, _ = run_population(P, preset.qpos_si(), preset.qvel_si(), t_end=t_end, effort_window=effort_window(t_end),
+        res, *_ = run_population(P, preset.qpos_si(), preset.qvel_si(), t_end=t_end, effort_window=effort_window(t_end),
                                 timestep=timestep, nthread=threads, physics=preset.physics)
         wall = time.perf_counter() - t0
         sim_steps = float(np.sum(np.round(res.t_sim / timestep)))

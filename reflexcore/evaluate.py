@@ -35,6 +35,7 @@ class Evaluation:
     status: np.ndarray     # kernel status codes
     late_distance: np.ndarray | None = None  # m: COM x travel over [late_from, end] (evaluate_batch), else None
     com_track: np.ndarray | None = None  # (N, S) m: whole-body COM x every TRACK_DT s from t = 0, NaN once ended
+    knee_track: np.ndarray | None = None  # (N, S') rad: peak knee angle of either leg per TRACK_DT window from t = 0, NaN once ended
 
     @property
     def fell(self) -> np.ndarray:
@@ -75,6 +76,8 @@ def _pool(n: int) -> ThreadPoolExecutor:
 
 
 TRACK_DT = 0.5  # s: interval of Evaluation.com_track (every 500 steps at 1 ms)
+KNEE_DT = 0.01  # s: sampling interval of the knee angles behind Evaluation.knee_track
+KNEES = [COORDS.index("knee_angle_r"), COORDS.index("knee_angle_l")]
 
 
 def shards(n: int, k: int) -> list[slice]:
@@ -93,7 +96,9 @@ def run_population(P, coords, velocities, *, t_end: float, effort_window, timest
     (s, < t_end) it also returns how far the whole-body COM moves (x, m) from that time to the end
     ((N,); 0 for a simulation that ended before it): what gait.analyze's velocity measures, on the
     limit cycle and without the start-up transient that the objective's d includes. Returns
-    (BatchResult, late travel or None, COM track (N, S): x (m) every TRACK_DT s, NaN once ended).
+    (BatchResult, late travel or None, COM track (N, S): x (m) every TRACK_DT s, knee track (N, S): the
+    peak knee angle (rad, OpenSim's sign: > 0 is hyperextension) of either leg in each TRACK_DT window,
+    sampled every KNEE_DT s; both NaN once ended).
     """
     parts = shards(P.shape[0], nthread)
     C = np.broadcast_to(np.asarray(coords, float), (P.shape[0], len(COORDS)))
@@ -108,34 +113,43 @@ def run_population(P, coords, velocities, *, t_end: float, effort_window, timest
         results = [one(parts[0])]
     else:
         results = list(_pool(len(parts)).map(one, parts))
-    cat = lambda name: np.concatenate([getattr(r, name) for r, _, _ in results])
+    cat = lambda name: np.concatenate([getattr(r[0], name) for r in results])
     res = BatchResult(cat("status"), cat("t_sim"), cat("distance"), cat("effort"),
-                      [m for r, _, _ in results for m in r.messages])
-    late = None if late_from is None else np.concatenate([d for _, d, _ in results])
-    return res, late, np.concatenate([tr for _, _, tr in results])
+                      [m for r in results for m in r[0].messages])
+    late = None if late_from is None else np.concatenate([r[1] for r in results])
+    return res, late, np.concatenate([r[2] for r in results]), np.concatenate([r[3] for r in results])
 
 
 def _track(sim: BatchSimulator, late_from: float | None):
-    """Run sim to the end, sampling the whole-body COM x every TRACK_DT s (NaN once a simulation has
-    ended) and, with late_from, its travel from then on. Stepping in pieces changes no result."""
+    """Run sim to the end, sampling the whole-body COM x every TRACK_DT s and the knee angles every
+    KNEE_DT s (kept as each TRACK_DT window's peak; NaN once a simulation has ended) and, with
+    late_from, the COM's travel from then on. Stepping in pieces changes no result."""
     total = int(round(sim.t_end / sim.dt))
     every = int(round(TRACK_DT / sim.dt))
+    kevery = max(1, int(round(KNEE_DT / sim.dt)))
     late_step = None if late_from is None else int(round(late_from / sim.dt))
-    marks = sorted(set(range(every, total + 1, every)) | ({late_step} if late_step is not None else set()))
+    marks = sorted(set(range(every, total + 1, every)) | set(range(kevery, total + 1, kevery))
+                   | ({late_step} if late_step is not None else set()))
     root = sim.lay.root_body
+    knees = sim.lay.qpos_adr[KNEES]
     track = np.full((sim.nsim, total // every + 1), np.nan)
+    knee = np.full((sim.nsim, -(-total // every) + 1), np.nan)  # a last, shorter window counts too
     track[:, 0] = sim.com[:, root, 0]
+    knee[:, 0] = sim.qpos[:, knees].max(axis=1)
     x_late, k = None, 0
     for mark in marks:
         sim.step(mark - k)
         k = mark
         if mark == late_step:
             x_late = sim.com[:, root, 0].copy()  # a simulation that has ended keeps its last state
+        alive = sim.kstep == k
+        if mark % kevery == 0:
+            w = -(-mark // every)  # the window (w-1, w] x TRACK_DT this sample belongs to
+            knee[alive, w] = np.fmax(knee[alive, w], sim.qpos[alive][:, knees].max(axis=1))
         if mark % every == 0:
-            alive = sim.kstep == k
             track[alive, mark // every] = sim.com[alive, root, 0]
     res = sim.run()
-    return res, (None if x_late is None else sim.com[:, root, 0] - x_late), track
+    return res, (None if x_late is None else sim.com[:, root, 0] - x_late), track, knee
 
 
 def evaluate_batch(params, preset: Preset, *, duration: float | None = None, timestep: float = DEFAULT_TIMESTEP,
@@ -150,10 +164,10 @@ def evaluate_batch(params, preset: Preset, *, duration: float | None = None, tim
     obj = objective_for(preset, duration)
     if late_from is not None and not 0 < late_from < obj.t_max:
         raise ValueError(f"late_from = {late_from} out of range (0, t_max = {obj.t_max:g}) s")
-    res, late, track = run_population(P, preset.qpos_si() if coords is None else coords,
+    res, late, track, knee = run_population(P, preset.qpos_si() if coords is None else coords,
                                preset.qvel_si() if velocities is None else velocities, t_end=obj.t_max,
                                effort_window=effort_window(obj.t_max), timestep=timestep,
                                nthread=nthread or default_threads(), late_from=late_from, physics=preset.physics)
     j, jv, ja = cost_terms(res.distance, res.t_sim, res.effort, obj)
     return Evaluation(np.atleast_1d(j), np.atleast_1d(jv), np.atleast_1d(ja), res.distance, res.t_sim, res.effort,
-                      res.status, late, track)
+                      res.status, late, track, knee)

@@ -28,6 +28,12 @@ steady_speed T0 instead takes the mean of |1 - v/v_tgt| over consecutive 1 s win
 windows cannot.
 stride_criterion makes the criterion that velocity itself (gait analysis of a recorded run).
 
+knee_limit L (deg of OpenSim's knee_angle, > 0 hyperextended) adds knee_weight x the mean over 0.5 s
+windows from 1 s on of the knee's excess over L (knee_excess) to the lengthening stages' score, and
+makes a peak knee angle <= L after the first third part of their criterion: a walker that bends its
+knee backwards in stance (the paper's "straight knee", here up to +30 deg) is pushed towards stance
+knee flexion, as in the paper's Walk Fwd 2.
+
 Options are SearchPlan's fields (the command line tools/staged_search.py spells them --field-name);
 run_search runs a plan. Experiment outcomes are in docs/search-log.md.
 """
@@ -46,7 +52,7 @@ import numpy as np
 
 from . import gait, pathway, stability
 from .atomic import atomic_write
-from .evaluate import TRACK_DT, evaluate_batch
+from .evaluate import KNEES, TRACK_DT, evaluate_batch
 from .names import COORDS
 from .objective import PENALTY, cost_terms
 from .optimize import OptimizeSettings, load_checkpoint, optimize
@@ -54,22 +60,29 @@ from .preset import Preset, objective_for, save_preset
 from .simulator import BatchSimulator, simulate
 
 
-def good_enough(preset, params, t_max: float, fraction: float, stride: bool = False) -> tuple[bool, float, float, float]:
+def good_enough(preset, params, t_max: float, fraction: float, stride: bool = False,
+                knee_limit: float | None = None) -> tuple[bool, float, float, float]:
     """(passes, t_sim, velocity, J) of params under the stage objective: survives t_max at speed
     (>= fraction of the target speed for sv = 0, >= fraction m/s in the right direction for sv = +-1).
     The speed is d / t_max, or with `stride` gait.analyze's mean velocity over whole strides (what
-    `reflexgait simulate` reports and the gait rows test)."""
+    `reflexgait simulate` reports and the gait rows test). With knee_limit (deg) the peak knee angle
+    of either leg after the first third of t_max must also be <= knee_limit."""
     obj = preset.objective
     if stride:  # one recorded run gives both the outcome and the strides
         r = simulate(params, preset.qpos_si(), preset.qvel_si(), t_max, physics=preset.physics)
         t_sim, j = float(r.t_sim), float(cost_terms(r.distance, r.t_sim, r.effort, obj)[0])
         v = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell).mean_velocity
         v = v if np.isfinite(v) else 0.0
+        late = r.coords[r.time >= t_max / 3][:, KNEES]
+        knee = np.degrees(late.max()) if late.size else np.inf
     else:
         ev = evaluate_batch(params[None, :], preset, nthread=1)
         t_sim, v, j = float(ev.t_sim[0]), float(ev.distance[0]) / t_max, float(ev.cost[0])
+        late = ev.knee_track[0, int(np.ceil(t_max / 3 / TRACK_DT)) + 1:]
+        knee = np.degrees(np.nanmax(late)) if np.isfinite(late).any() else np.inf
     sign, need = (np.sign(obj.v_tgt), fraction * abs(obj.v_tgt)) if obj.sv == 0 else (obj.sv, fraction)
-    return bool(t_sim >= t_max - 1e-6 and sign * v >= need), t_sim, v, j
+    knee_ok = knee_limit is None or knee <= knee_limit
+    return bool(t_sim >= t_max - 1e-6 and sign * v >= need and knee_ok), t_sim, v, j
 
 
 STEADY_WINDOW = 1.0  # s: length of the windows of steady_speed_error
@@ -91,6 +104,27 @@ def steady_speed_error(track, v_tgt: float, t0: float, window: float = STEADY_WI
     n = np.sum(np.isfinite(err), axis=1)
     total = np.nansum(err, axis=1)
     return np.where(n > 0, total / np.maximum(n, 1), np.nan)
+
+
+KNEE_FROM = 1.0  # s: knee_excess ignores the start-up transient before this
+
+
+def knee_excess(knee_track, limit_deg: float, t0: float = KNEE_FROM) -> np.ndarray:
+    """(N,) deg: mean over the TRACK_DT windows from t0 (s) that a simulation lived through of
+    max(0, peak knee angle - limit_deg) (Evaluation.knee_track; OpenSim's knee_angle, > 0 is
+    hyperextension); 0 where there is none (a fall before t0 is ranked by its survival)."""
+    track = np.degrees(np.atleast_2d(np.asarray(knee_track, float)))
+    i0 = int(np.floor(t0 / TRACK_DT)) + 1
+    ex = np.maximum(track[:, i0:] - limit_deg, 0.0)
+    n = np.sum(np.isfinite(ex), axis=1)
+    return np.where(n > 0, np.nansum(ex, axis=1) / np.maximum(n, 1), 0.0)
+
+
+def knee_shaped(base_score, weight: float, limit_deg: float):
+    """base_score(P, ev) + weight x knee_excess(ev.knee_track, limit_deg) (score units per deg)."""
+    def score(P, ev):
+        return np.asarray(base_score(P, ev), float) + weight * knee_excess(ev.knee_track, limit_deg)
+    return score
 
 
 def speed_shaped(obj, weight: float, late_from: float | None = None, steady_from: float | None = None):
@@ -205,10 +239,12 @@ def stage_score(stage_preset, a: "SearchPlan", k: int):
     """The score of a lengthening stage: speed-weighted, averaged over perturbed variants and plus the
     stability terms if asked."""
     base = speed_shaped(stage_preset.objective, a.speed_weight, a.late_speed, a.steady_speed)
-    if a.robust_variants <= 0 and a.stability_weight <= 0:
+    if a.robust_variants <= 0 and a.stability_weight <= 0 and a.knee_limit is None:
         return base
     if base is None:
         base = lambda P, ev: np.asarray(ev.cost, float)
+    if a.knee_limit is not None:
+        base = knee_shaped(base, a.knee_weight, a.knee_limit)
     if a.robust_variants > 0:
         base = robust(stage_preset, base, a.robust_variants, a.robust_noise, seed=1000 + a.seed + k,
                       nthread=a.workers or 1, aggregate=a.robust_aggregate, state_noise=a.robust_state_noise,
@@ -250,6 +286,8 @@ class SearchPlan:
     late_speed: float | None = None         # T0 of speed_shaped's late speed
     steady_speed: float | None = None       # T0 of speed_shaped's steady speed (windowed speed error)
     stride_criterion: bool = False          # criteria test the velocity over whole strides
+    knee_limit: float | None = None         # deg: peak knee angle the stages penalise and their criterion allows
+    knee_weight: float = 1.0                # score per deg of knee_excess
 
     def validate(self, start: Preset) -> "SearchPlan":
         """ValueError naming the first field that is out of range or would be ignored; return self."""
@@ -264,6 +302,12 @@ class SearchPlan:
             raise ValueError(f"stability_probes = {self.stability_probes} must be >= 1")
         if self.robust_variants == 0 and self.robust_state_noise > 0:
             raise ValueError("robust_state_noise needs robust_variants > 0")
+        if self.knee_limit is not None and not -120.0 <= self.knee_limit <= 60.0:
+            raise ValueError(f"knee_limit = {self.knee_limit} out of range [-120, 60] deg")
+        if self.knee_limit is None and self.knee_weight != 1.0:
+            raise ValueError("knee_weight needs knee_limit")
+        if self.knee_weight < 0:
+            raise ValueError(f"knee_weight = {self.knee_weight} must be >= 0")
         if self.robust_aggregate not in ("mean", "max"):
             raise ValueError(f"robust_aggregate = {self.robust_aggregate!r} not in ('mean', 'max')")
         if not self.stages or min(self.stages) <= 0:
@@ -337,7 +381,7 @@ def run_search(start: Preset, out: str | Path, a: SearchPlan, *, work: str | Pat
                     return
                 if checked.get("best") != ev["best"]:
                     checked.update(best=ev["best"], result=good_enough(_p, np.asarray(ev["best_params"]), _t, a.speed_fraction,
-                                                                       a.stride_criterion))
+                                                                       a.stride_criterion, a.knee_limit))
                 elif ev["generation"] % 5:
                     return
                 ok, t_sim, v, _ = checked["result"]
@@ -359,7 +403,8 @@ def run_search(start: Preset, out: str | Path, a: SearchPlan, *, work: str | Pat
                     f"{best_earlier['best_cost']:.3f}; keeping that one")
             else:
                 params, best_j = res.best_params, res.best_cost
-            ok, t_sim, v, _ = good_enough(stage_preset, params, t_max, a.speed_fraction, a.stride_criterion)
+            ok, t_sim, v, _ = good_enough(stage_preset, params, t_max, a.speed_fraction, a.stride_criterion,
+                                          None if effort else a.knee_limit)
             if effort and not ok:  # the full objective may prefer an early fall (no effort counted)
                 log(f"stage {k} (full objective): its best falls or is slow (t_sim {t_sim:.2f} s, v {v:.2f} m/s); "
                     f"keeping the effort-free survivor")

@@ -78,6 +78,11 @@ def main(argv=None) -> int:
     ap.add_argument("--stride-criterion", action="store_true",
                     help="stage criteria test the velocity over whole strides (gait analysis, as `reflexgait simulate`) "
                          "instead of d / t_max")
+    ap.add_argument("--knee-limit", type=float, default=None, metavar="DEG",
+                    help="lengthening stages add --knee-weight x the mean excess of the peak knee angle over DEG "
+                         "(OpenSim's knee_angle, > 0 hyperextended; per 0.5 s window from 1 s on) to the score, and "
+                         "their criterion asks for a peak knee angle <= DEG after the first third: stance knee flexion")
+    ap.add_argument("--knee-weight", type=float, default=1.0, help="score per degree of knee excess (with --knee-limit)")
     add_physics_options(ap, "default: the paper's, hunt_crossley / hyfydy / controller, whatever the preset's")
     a = ap.parse_args(argv)
     try:

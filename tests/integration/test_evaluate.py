@@ -47,3 +47,19 @@ def test_com_track_is_the_recorded_com_and_changes_no_result(speeding_walker):
     np.testing.assert_array_equal(ev.com_track[0, :n], r.com[:, 0])
     assert np.all(np.isnan(ev.com_track[0, n:])) and ev.com_track.shape[1] == 17
     assert ev.cost[0] == cost_terms(r.distance, r.t_sim, r.effort, objective_for(w, 8.0))[0]
+
+
+def test_knee_track_is_the_recorded_peak_knee_per_window(speeding_walker):
+    """Evaluation.knee_track: per 0.5 s window, the largest knee angle of either leg among a recorded
+    run's 10 ms samples in that window (bit for bit), the start in column 0, NaN after the fall."""
+    from reflexcore.simulator import simulate
+    w = speeding_walker  # falls at 6.28 s on its physics
+    ev = evaluate.evaluate_batch(w.params[None], w, duration=8.0, nthread=1)
+    r = simulate(w.params, w.qpos_si(), w.qvel_si(), 8.0, physics=w.physics, record_dt=evaluate.KNEE_DT)
+    knee = r.coords[:, evaluate.KNEES].max(axis=1)
+    steps = np.round(r.time / evaluate.KNEE_DT).astype(int)  # samples every 10 ms
+    per = int(round(evaluate.TRACK_DT / evaluate.KNEE_DT))
+    want = [knee[0]] + [knee[(steps > (j - 1) * per) & (steps <= j * per)].max() for j in range(1, 14)]
+    np.testing.assert_array_equal(ev.knee_track[0, :14], want)
+    assert np.all(np.isnan(ev.knee_track[0, 14:])) and ev.knee_track.shape == ev.com_track.shape
+    assert np.degrees(np.nanmax(ev.knee_track)) > 20  # this walker hyperextends: the track is not all flexion

@@ -79,6 +79,9 @@ def test_several_probes_score_the_worst_direction(hop):
     (dict(stability_weight=1.0, stability_probes=0), "stability_probes = 0 must be >= 1"),
     (dict(robust_state_noise=0.1), "robust_state_noise needs robust_variants > 0"),
     (dict(robust_variants=2, robust_noise=-0.1), "robust_noise = -0.1 must be >= 0"),
+    (dict(knee_weight=3.0), "knee_weight needs knee_limit"),
+    (dict(knee_limit=90.0), "knee_limit = 90.0 out of range [-120, 60] deg"),
+    (dict(knee_limit=5.0, knee_weight=-1.0), "knee_weight = -1.0 must be >= 0"),
 ])
 def test_plan_rejects_options_it_would_ignore(plan, says):
     """A negative weight or noise, or an option whose companion is off, is refused naming the field,
@@ -196,6 +199,37 @@ def test_steady_speed_ranks_a_speeding_walker_below_its_average(speeding_walker)
     assert 0.15 < err < 0.25
     assert shaped == pytest.approx(100 * (4 * err + 1 - ev.t_sim[0] / 8.0))
     assert shaped > average + 40
+
+
+def test_knee_excess_is_the_mean_window_excess_over_the_limit():
+    """knee_excess against its formula on a hand-made knee track (rad per 0.5 s window): windows from
+    t0 on only, hyperextension past the limit counted in degrees, windows after a fall ignored, 0 for
+    a run that ended before t0."""
+    deg = np.radians
+    track = np.array([[deg(-20), deg(30), deg(10), deg(2), deg(-3), deg(12), deg(8)],
+                      [deg(-20), deg(30), deg(40), np.nan, np.nan, np.nan, np.nan],
+                      [deg(-20), deg(30), np.nan, np.nan, np.nan, np.nan, np.nan]])
+    ex = search.knee_excess(track, 5.0, t0=1.0)  # windows (1, 1.5], (1.5, 2], ...: columns 3-6
+    assert ex[0] == pytest.approx((0 + 0 + 7 + 3) / 4)
+    assert ex[1] == 0.0 and ex[2] == 0.0  # no window lived through after t0
+    assert search.knee_excess(track, 5.0, t0=0.0)[1] == pytest.approx((25 + 35) / 2)
+
+
+def test_knee_shaping_and_criterion_see_walk_fwds_hyperextended_stance():
+    """walk_fwd bends its knees backwards to about +30 deg in stance: the knee-shaped score adds the
+    weight x its excess over a 5 deg limit (over 20 deg on average), and the stage criterion with that
+    limit fails it on both measures (recorded run and evaluation), while a 40 deg limit passes it."""
+    w = load_preset("walk_fwd")
+    stage = dataclasses.replace(w, objective=dataclasses.replace(w.objective, t_max=4.0, w_act=0.0))
+    ev = evaluate.evaluate_batch(w.params[None], stage, nthread=1)
+    ex = search.knee_excess(ev.knee_track, 5.0)[0]
+    assert 20.0 < ex < 30.0
+    plain = search.speed_shaped(stage.objective, 4.0)(None, ev)[0]
+    assert search.knee_shaped(search.speed_shaped(stage.objective, 4.0), 2.0, 5.0)(None, ev)[0] == pytest.approx(plain + 2 * ex)
+    for stride in (False, True):
+        assert search.good_enough(stage, w.params, 4.0, 0.5, stride)[0]
+        assert not search.good_enough(stage, w.params, 4.0, 0.5, stride, knee_limit=5.0)[0]
+        assert search.good_enough(stage, w.params, 4.0, 0.5, stride, knee_limit=40.0)[0]
 
 
 def test_stride_criterion_tests_the_velocity_that_simulate_reports():
