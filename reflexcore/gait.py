@@ -55,6 +55,7 @@ REFERENCE_FILES = {"walk": "winter_walk.csv", "run": "hamner2013_run.csv"}
 CURVE_KEYS = ("hip_deg", "knee_deg", "ankle_deg", "grf_y_bw")
 
 _I_HIP, _I_KNEE, _I_ANKLE = (COORDS.index(c) for c in ("hip_flexion_r", "knee_angle_r", "ankle_angle_r"))
+_I_KNEE_L = COORDS.index("knee_angle_l")
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -259,6 +260,21 @@ def analyze(time, coords, grf, com, body_weight: float, fell: bool, *,
         double_support=double_support, flight=flight, phase=phase, threshold_n=thr,
         heel_strikes_r=tuple(t[hs[0]].tolist()), heel_strikes_l=tuple(t[hs[1]].tolist()),
     )
+
+
+def stance_knee_peak(time, coords, grf, body_weight: float, t_start: float, *,
+                     threshold_bw: float = CONTACT_THRESHOLD_BW) -> float:
+    """deg: the largest knee angle of either leg while that leg's foot is on the ground, from t_start (s)
+    on (OpenSim's knee_angle: 0 straight, > 0 bent backwards past straight); NaN without stance. The
+    paper's walkers keep a straight stance knee; its Walk Fwd 2 flexes it."""
+    t = np.asarray(time, float)
+    q = np.asarray(coords, float)
+    g = np.asarray(grf, float)
+    thr = threshold_bw * float(body_weight)
+    late = t >= t_start
+    peaks = [q[late & contact(t, g[:, leg, 1], thr), i] for leg, i in ((0, _I_KNEE), (1, _I_KNEE_L))]
+    both = np.concatenate(peaks)
+    return float(np.degrees(both.max())) if both.size else float("nan")
 
 
 def cycle_curves(time, coords, grf_y_right, heel_strikes_right, n: int = 51, *,

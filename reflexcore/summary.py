@@ -51,6 +51,7 @@ def summarize(r: Rollout, objective: Objective) -> dict:
         "strides_analysed": g.n_strides,
         "strides_needed": gait.MIN_STRIDES,
         "gait_note": gait_note(g),
+        "knee_stance_peak": gait.stance_knee_peak(r.time, r.coords, r.grf, r.body_weight, g.t_start),
         "cost": j,
         "j_vel": j_vel,
         "j_act": j_act,

@@ -195,3 +195,19 @@ def test_xcorr_constant_is_nan():
     ref = gait.load_reference("run")["hip_deg"]
     R, shift = gait.max_xcorr(np.ones(51), ref)
     assert np.isnan(R) and shift == 0.0
+
+
+def test_stance_knee_peak_counts_only_each_legs_own_stance_after_t_start():
+    """stance_knee_peak: the largest knee angle (deg) of a leg while its own foot is down, after t_start.
+    The right knee reaches +12 deg in stance and +40 deg in swing (not counted); the left +20 deg in
+    its stance, but only before t_start; so the peak is 12 deg, and 20 deg with t_start 0."""
+    t, q, g, _ = synth(*WALK)
+    kr, kl = COORDS.index("knee_angle_r"), COORDS.index("knee_angle_l")
+    right = g[:, 0, 1] > 0
+    left = g[:, 1, 1] > 0
+    q[:, kr] = np.where(right, np.radians(12.0) * (t > 6), np.radians(40.0))
+    q[:, kl] = np.where(left & (t < 2), np.radians(20.0), np.radians(-10.0))
+    assert gait.stance_knee_peak(t, q, g, BW, 4.0) == pytest.approx(12.0)
+    assert gait.stance_knee_peak(t, q, g, BW, 0.0) == pytest.approx(20.0)
+    g[:] = 0.0
+    assert np.isnan(gait.stance_knee_peak(t, q, g, BW, 0.0))
