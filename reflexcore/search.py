@@ -157,23 +157,42 @@ def speed_shaped(obj, weight: float, late_from: float | None = None, steady_from
 
 
 def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, aggregate: str = "mean",
-           state_noise: float = 0.0, late_from: float | None = None):
+           state_noise: float = 0.0, late_from: float | None = None, per_candidate: bool = False):
     """A score(P, ev) combining (mean, or max = worst) base_score over the candidate and n fixed perturbations of it,
     P + noise * E_j clipped to the bounds (E_j standard normal, drawn once from `seed`), so a
     knife-edge gait that falls after a 0.001 change of one gain ranks below a robust one. With
     state_noise > 0 each variant also starts from initial velocities + state_noise * D_j (m/s and
     rad/s, D_j standard normal): a gait must then have a basin of attraction, not one trajectory.
-    late_from: measure the variants' late COM travel too (for a base_score that uses it)."""
+    late_from: measure the variants' late COM travel too (for a base_score that uses it).
+    per_candidate: every candidate gets its own n draws (from its parameter values, as
+    stability.probe_seeds: deterministic, so a resumed search scores the same), so a search cannot
+    fit a few fixed directions; its mean over n draws then estimates survival under that noise."""
     rng = np.random.RandomState(seed)
     E = rng.randn(n, pathway.N_PARAMS)
     D = rng.randn(n, len(COORDS)) * state_noise
     variants = [stability.perturbed_start(preset, dj) for dj in D]
 
-    def score(P, ev):
+    def fixed(P, ev):
         scores = [base_score(P, ev)]
         for e, vp in zip(E, variants):
             Pj = pathway.clip_vector(P + noise * e)
             scores.append(base_score(Pj, evaluate_batch(Pj, vp, nthread=nthread, late_from=late_from)))
+        return scores
+
+    def drawn(P, ev):
+        scores = [base_score(P, ev)]
+        seeds = stability.probe_seeds(P)
+        for j in range(n):
+            Z = np.array([np.random.RandomState((int(s) + 7919 * (j + 1)) % 2**32).randn(pathway.N_PARAMS + len(COORDS))
+                          for s in seeds])
+            Pj = pathway.clip_vector(P + noise * Z[:, :pathway.N_PARAMS])
+            V = preset.qvel_si()[None, :] + state_noise * Z[:, pathway.N_PARAMS:]
+            scores.append(base_score(Pj, evaluate_batch(Pj, preset, nthread=nthread, late_from=late_from,
+                                                        velocities=V)))
+        return scores
+
+    def score(P, ev):
+        scores = (drawn if per_candidate else fixed)(np.atleast_2d(P), ev)
         return np.max(scores, axis=0) if aggregate == "max" else np.mean(scores, axis=0)
     return score
 
@@ -248,6 +267,7 @@ def stage_score(stage_preset, a: "SearchPlan", k: int):
     if a.robust_variants > 0:
         base = robust(stage_preset, base, a.robust_variants, a.robust_noise, seed=1000 + a.seed + k,
                       nthread=a.workers or 1, aggregate=a.robust_aggregate, state_noise=a.robust_state_noise,
+                      per_candidate=a.robust_per_candidate,
                       late_from=a.late_speed)
     if a.stability_weight > 0:
         base = stability_shaped(stage_preset, base, a.stability_weight, nthread=a.workers or 1,
@@ -278,6 +298,7 @@ class SearchPlan:
     robust_aggregate: str = "mean"          # "mean" or "max" (the worst)
     robust_noise: float = 0.002
     robust_state_noise: float = 0.0
+    robust_per_candidate: bool = False      # each candidate its own draws (robust(per_candidate))
     stability_weight: float = 0.0           # stability_shaped's weight
     periodicity_weight: float = 0.0
     stability_horizon: float = 0.0
@@ -300,8 +321,9 @@ class SearchPlan:
             raise ValueError("periodicity_weight, stability_horizon and stability_probes need stability_weight > 0")
         if self.stability_probes < 1:
             raise ValueError(f"stability_probes = {self.stability_probes} must be >= 1")
-        if self.robust_variants == 0 and self.robust_state_noise > 0:
-            raise ValueError("robust_state_noise needs robust_variants > 0")
+        for name in ("robust_state_noise", "robust_per_candidate"):
+            if self.robust_variants == 0 and getattr(self, name):
+                raise ValueError(f"{name} needs robust_variants > 0")
         if self.knee_limit is not None and not -120.0 <= self.knee_limit <= 60.0:
             raise ValueError(f"knee_limit = {self.knee_limit} out of range [-120, 60] deg")
         if self.knee_limit is None and self.knee_weight != 1.0:

@@ -54,6 +54,9 @@ def main(argv=None) -> int:
     ap.add_argument("--robust-aggregate", choices=("mean", "max"), default="mean",
                     help="combine the candidate's and its variants' scores by their mean or their worst")
     ap.add_argument("--robust-noise", type=float, default=0.002, help="parameter noise of the variants")
+    ap.add_argument("--robust-per-candidate", action="store_true",
+                    help="draw each candidate's own variants (from its parameter values) instead of one fixed set for "
+                         "the whole search, which the search can learn to fit")
     ap.add_argument("--robust-state-noise", type=float, default=0.0,
                     help="also perturb each variant's initial velocities by this (m/s, rad/s; standard normal)")
     ap.add_argument("--stability-weight", type=float, default=0.0,

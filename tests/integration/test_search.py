@@ -78,6 +78,7 @@ def test_several_probes_score_the_worst_direction(hop):
     (dict(stability_probes=3), "need stability_weight > 0"),
     (dict(stability_weight=1.0, stability_probes=0), "stability_probes = 0 must be >= 1"),
     (dict(robust_state_noise=0.1), "robust_state_noise needs robust_variants > 0"),
+    (dict(robust_per_candidate=True), "robust_per_candidate needs robust_variants > 0"),
     (dict(robust_variants=2, robust_noise=-0.1), "robust_noise = -0.1 must be >= 0"),
     (dict(knee_weight=3.0), "knee_weight needs knee_limit"),
     (dict(knee_limit=90.0), "knee_limit = 90.0 out of range [-120, 60] deg"),
@@ -259,6 +260,32 @@ def test_robust_score_is_the_mean_over_fixed_perturbations(walk):
     got = score(P, ev)
     np.testing.assert_allclose(got, (ev.distance + sum(variants)) / 3)
     np.testing.assert_array_equal(score(P, ev), got)
+
+
+def test_robust_per_candidate_draws_each_candidates_own_variants(walk):
+    """search.robust(per_candidate=True): candidate i's variant j is P_i + noise Z_ij (and start
+    velocities + state_noise Z_ij), Z_ij drawn from the candidate's own values, so equal candidates get
+    equal scores (in any batch), other candidates other draws, and the score is the mean over them."""
+    short = dataclasses.replace(walk, objective=objective_for(walk, 0.6))
+    base = lambda P, ev: np.asarray(ev.distance, float)
+    rng = np.random.default_rng(2)
+    P = pathway.clip_vector(walk.params + 0.01 * rng.standard_normal((2, 71)))
+    ev = evaluate.evaluate_batch(P, short, nthread=1)
+    score = search.robust(short, base, 2, 0.02, seed=0, nthread=1, state_noise=0.1, per_candidate=True)
+    got = score(P, ev)
+    want = []
+    for i, s in enumerate(stability.probe_seeds(P)):
+        d = [ev.distance[i]]
+        for j in range(2):
+            z = np.random.RandomState((int(s) + 7919 * (j + 1)) % 2**32).randn(71 + 9)
+            Pj = pathway.clip_vector(P[i] + 0.02 * z[:71])
+            d.append(evaluate.evaluate_batch(Pj[None], short, nthread=1,
+                                             velocities=short.qvel_si() + 0.1 * z[71:]).distance[0])
+        assert len(set(d)) == 3  # the draws matter
+        want.append(np.mean(d))
+    np.testing.assert_allclose(got, want)
+    alone = score(P[1:], evaluate.evaluate_batch(P[1:], short, nthread=1))
+    assert alone[0] == got[1]  # the draws follow the candidate, not its place in the batch
 
 
 def test_robust_state_noise_starts_each_variant_from_perturbed_velocities(walk):
