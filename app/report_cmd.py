@@ -133,10 +133,11 @@ def run(args) -> int:
         print(f"| {name} | {'at %.2f s' % s['t_sim'] if s['fell'] else 'no'} | {s['gait']} | {fmt(s['velocity'])} ({fmt(pv)}) | "
               f"{fmt(s['stride_length'])} ({fmt(pl)}) | {fmt(s['stride_duration'])} ({fmt(pd)}) | {fmt(s['cost'])} |")
     print("\nTable 2 (max cross-correlation R against human curves, shift in % of cycle)")
-    print("| preset | reference | hip R | knee R | ankle R | vertical GRF R |")
-    print("|---|---|---|---|---|---|")
+    print("| preset | reference | hip R | knee R | ankle R | vertical GRF R | stance knee peak (deg past straight) |")
+    print("|---|---|---|---|---|---|---|")
     for name, s in rows:
         cells = [f"{fmt(s[f'R_{c}'])} ({fmt(s[f'shift_{c}'], '.0f')}%)" for c in ("hip", "knee", "ankle", "grf")]
+        cells.append(fmt(s["knee_stance_peak"], "+.1f"))
         print(f"| {name} | {s['reference']} | " + " | ".join(cells) + " |")
     notes = [(name, s["figure_note"]) for name, s in rows if s["figure_note"]]
     if notes:
