@@ -36,6 +36,7 @@ class Evaluation:
     late_distance: np.ndarray | None = None  # m: COM x travel over [late_from, end] (evaluate_batch), else None
     com_track: np.ndarray | None = None  # (N, S) m: whole-body COM x every TRACK_DT s from t = 0, NaN once ended
     knee_track: np.ndarray | None = None  # (N, S') rad: peak knee angle of either leg per TRACK_DT window from t = 0, NaN once ended
+    scuffs: np.ndarray | None = None  # (N,) foot contacts shorter than simulator.SCUFF_MAX from SCUFF_FROM s on
 
     @property
     def fell(self) -> np.ndarray:
@@ -115,7 +116,7 @@ def run_population(P, coords, velocities, *, t_end: float, effort_window, timest
         results = list(_pool(len(parts)).map(one, parts))
     cat = lambda name: np.concatenate([getattr(r[0], name) for r in results])
     res = BatchResult(cat("status"), cat("t_sim"), cat("distance"), cat("effort"),
-                      [m for r in results for m in r[0].messages])
+                      [m for r in results for m in r[0].messages], cat("scuffs"))
     late = None if late_from is None else np.concatenate([r[1] for r in results])
     return res, late, np.concatenate([r[2] for r in results]), np.concatenate([r[3] for r in results])
 
@@ -170,4 +171,4 @@ def evaluate_batch(params, preset: Preset, *, duration: float | None = None, tim
                                nthread=nthread or default_threads(), late_from=late_from, physics=preset.physics)
     j, jv, ja = cost_terms(res.distance, res.t_sim, res.effort, obj)
     return Evaluation(np.atleast_1d(j), np.atleast_1d(jv), np.atleast_1d(ja), res.distance, res.t_sim, res.effort,
-                      res.status, late, track, knee)
+                      res.status, late, track, knee, res.scuffs)

@@ -74,7 +74,7 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
                 L, vel, act, force, u, mus, params, histL, histF, net, c_idx, dsteps,
                 lim_idx, lim_tab, idx, rec_every, rec_i, rec,
                 modes, geom_xpos, xanchor, xaxis, qacc, Mcsr, sphere_geom, chain, dof_hinge, m_csr, ctab, cforce,
-                qfrc_contact, work):
+                qfrc_contact, work, touch, scuffs):
     """Advance muscles/controller of every running simulation by one step, one simulation after the other.
 
     Releases the GIL, so that shards of a population can run on their own threads (reflexcore.evaluate).
@@ -89,8 +89,11 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
     dof_hinge index the spheres and their dofs, m_csr (3, ...) MuJoCo's M_rowadr, M_rownnz, M_colind
     (padded), ctab the six constants then the radius; cforce (N, 4, 2) receives each sphere's (x, z) force,
     qfrc_contact (N, nv) the contact's generalised force (kept for the next step), qacc MuJoCo's last qacc.
+    touch (N, 2): the step each foot's current ground contact began (-1 in the air); scuffs (N,) counts the
+    contacts shorter than times[5] s that began at or after times[6] s (a swing foot brushing the ground).
     """
     dt, t_end, eff_t0, eff_t1, fall_h = times[0], times[1], times[2], times[3], times[4]
+    scuff_max, scuff_from = times[5], times[6]
     fmax, lopt, lslack, width = mus[0], mus[1], mus[2], mus[3]
     tgt, src, kl_idx, kf_idx = net[0], net[1], net[2], net[3]
     lim_q, lim_v = lim_idx[0], lim_idx[1]
@@ -145,6 +148,19 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
             implicit_forces(geom_xpos[i], xanchor[i], xaxis[i], qvel[i], qacc[i], Mcsr[i], sphere_geom, chain,
                             dof_hinge, m_csr[0], m_csr[1], m_csr[2], radius, ctab, dt, 0 if first else 1,
                             qfrc_contact[i], qfrc[i], cforce[i], work)
+        # foot contacts at k: a contact that ends within scuff_max of its start is a scuff
+        for leg in range(2):
+            if contact_mode == CONTACT_HUNT_CROSSLEY:
+                fz = cforce[i, 2 * leg, 1] + cforce[i, 2 * leg + 1, 1]
+            else:
+                fz = -sens[i, grf_adr[leg] + 2]
+            if fz > 0.0:
+                if touch[i, leg] < 0:
+                    touch[i, leg] = k
+            elif touch[i, leg] >= 0:
+                if (k - touch[i, leg]) * dt < scuff_max and touch[i, leg] * dt >= scuff_from:
+                    scuffs[i] += 1
+                touch[i, leg] = -1
         # sensory signals at k into the delay lines
         slot = k % D
         for m in range(nm):

@@ -28,6 +28,11 @@ steady_speed T0 instead takes the mean of |1 - v/v_tgt| over consecutive 1 s win
 windows cannot.
 stride_criterion makes the criterion that velocity itself (gait analysis of a recorded run).
 
+scuff_weight W adds W x the scuffs per second (foot contacts shorter than 50 ms from 1 s on,
+Evaluation.scuffs) to the lengthening stages' score. On the paper's contact a scuff of a swing foot
+costs an impulse of about 4 N s (its viscous friction), so a walker that scuffs every stride lives on
+one trajectory: a 0.005 rad/s change of its start makes it fall within 3-5 s.
+
 knee_limit L (deg of OpenSim's knee_angle, > 0 hyperextended) adds knee_weight x the mean over 0.5 s
 windows from 1 s on of the knee's excess over L (knee_excess) to the lengthening stages' score, and
 makes a peak knee angle <= L after the first third part of their criterion: a walker that bends its
@@ -57,7 +62,7 @@ from .names import COORDS
 from .objective import PENALTY, cost_terms
 from .optimize import OptimizeSettings, load_checkpoint, optimize
 from .preset import Preset, objective_for, save_preset
-from .simulator import BatchSimulator, simulate
+from .simulator import SCUFF_FROM, BatchSimulator, simulate
 
 
 def good_enough(preset, params, t_max: float, fraction: float, stride: bool = False,
@@ -124,6 +129,18 @@ def knee_shaped(base_score, weight: float, limit_deg: float):
     """base_score(P, ev) + weight x knee_excess(ev.knee_track, limit_deg) (score units per deg)."""
     def score(P, ev):
         return np.asarray(base_score(P, ev), float) + weight * knee_excess(ev.knee_track, limit_deg)
+    return score
+
+
+def scuff_rate(ev) -> np.ndarray:
+    """(N,) 1/s: scuffs (Evaluation.scuffs) per second lived after simulator.SCUFF_FROM (at least 1 s)."""
+    return np.asarray(ev.scuffs, float) / np.maximum(np.asarray(ev.t_sim, float) - SCUFF_FROM, 1.0)
+
+
+def scuff_shaped(base_score, weight: float):
+    """base_score(P, ev) + weight x scuff_rate(ev) (score units per scuff per second)."""
+    def score(P, ev):
+        return np.asarray(base_score(P, ev), float) + weight * scuff_rate(ev)
     return score
 
 
@@ -258,12 +275,14 @@ def stage_score(stage_preset, a: "SearchPlan", k: int):
     """The score of a lengthening stage: speed-weighted, averaged over perturbed variants and plus the
     stability terms if asked."""
     base = speed_shaped(stage_preset.objective, a.speed_weight, a.late_speed, a.steady_speed)
-    if a.robust_variants <= 0 and a.stability_weight <= 0 and a.knee_limit is None:
+    if a.robust_variants <= 0 and a.stability_weight <= 0 and a.knee_limit is None and a.scuff_weight == 0:
         return base
     if base is None:
         base = lambda P, ev: np.asarray(ev.cost, float)
     if a.knee_limit is not None:
         base = knee_shaped(base, a.knee_weight, a.knee_limit)
+    if a.scuff_weight > 0:
+        base = scuff_shaped(base, a.scuff_weight)
     if a.robust_variants > 0:
         base = robust(stage_preset, base, a.robust_variants, a.robust_noise, seed=1000 + a.seed + k,
                       nthread=a.workers or 1, aggregate=a.robust_aggregate, state_noise=a.robust_state_noise,
@@ -309,11 +328,12 @@ class SearchPlan:
     stride_criterion: bool = False          # criteria test the velocity over whole strides
     knee_limit: float | None = None         # deg: peak knee angle the stages penalise and their criterion allows
     knee_weight: float = 1.0                # score per deg of knee_excess
+    scuff_weight: float = 0.0               # score per scuff per second (scuff_shaped)
 
     def validate(self, start: Preset) -> "SearchPlan":
         """ValueError naming the first field that is out of range or would be ignored; return self."""
         for name in ("stability_weight", "periodicity_weight", "stability_horizon", "robust_noise",
-                     "robust_state_noise"):
+                     "robust_state_noise", "scuff_weight"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} = {getattr(self, name)} must be >= 0")
         if self.stability_weight == 0 and (self.periodicity_weight > 0 or self.stability_horizon > 0

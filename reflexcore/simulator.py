@@ -28,6 +28,10 @@ DEFAULT_RECORD_DT = 0.01  # s: one recorded sample per 10 ms (CSV, plots, playba
 # SCONE's start (scone-core Model: initial_equilibration_activation): fibres are equilibrated at this
 # activation before the controller's first output sets the activations.
 INITIAL_EQUILIBRATION_ACTIVATION = 0.05
+# A foot contact shorter than this is a scuff (a swing foot brushing the ground; stance lasts >= 0.15 s in
+# every gait here), counted from SCUFF_FROM on, after the start-up transient (BatchResult.scuffs).
+SCUFF_MAX = 0.05  # s
+SCUFF_FROM = 1.0  # s
 
 
 def default_threads() -> int:
@@ -75,6 +79,7 @@ class BatchResult:
     distance: np.ndarray  # (N,) m
     effort: np.ndarray    # (N,)
     messages: list = field(default_factory=list)
+    scuffs: np.ndarray | None = None  # (N,) foot contacts shorter than SCUFF_MAX s begun from SCUFF_FROM s on
 
     @property
     def fell(self) -> np.ndarray:
@@ -205,6 +210,8 @@ class BatchSimulator:
         self.kstep = np.zeros(n, np.int64)
         self.t_sim = np.zeros(n)
         self.effort = np.zeros(n)
+        self.touch = np.full((n, 2), -1, np.int64)
+        self.scuffs = np.zeros(n, np.int64)
         self.seg_ids = np.ascontiguousarray(self.lay.segment_body)
         self.seg_x0 = self.xipos[:, self.seg_ids, 0].copy()
         self.seg_x_end = self.seg_x0.copy()
@@ -220,7 +227,8 @@ class BatchSimulator:
             self.rec_every, R = 0, 0
         self.rec_i = np.zeros(n, np.int64)
         self.rec = np.zeros((n, R, kernel.REC_WIDTH))
-        self._times = np.array([self.dt, self.t_end, self.effort_window[0], self.effort_window[1], FALL_HEIGHT])
+        self._times = np.array([self.dt, self.t_end, self.effort_window[0], self.effort_window[1], FALL_HEIGHT,
+                                SCUFF_MAX, SCUFF_FROM])
         self.messages: list[str] = []
         self._kernel(True)
 
@@ -263,7 +271,7 @@ class BatchSimulator:
             self._net, pathway.C_INDEX, self.dsteps, self._lim_idx, self.lay.limit_table, self._idx,
             self.rec_every, self.rec_i, self.rec,
             self._modes, self.geom_xpos, self.xanchor, self.xaxis, self.qacc, self.Mcsr, self.lay.sphere_geom, self._chain,
-            self._hinge, self._m_csr, self._ctab, self.cforce, self.qfrc_contact, self._work)
+            self._hinge, self._m_csr, self._ctab, self.cforce, self.qfrc_contact, self._work, self.touch, self.scuffs)
 
     def step(self, nstep: int = 1) -> int:
         """Advance every running simulation by up to nstep steps; returns how many still run."""
@@ -303,7 +311,7 @@ class BatchSimulator:
 
     def result(self) -> BatchResult:
         return BatchResult(self.status.copy(), self.t_sim.copy(), self.distances(), self.effort.copy(),
-                           list(self.messages))
+                           list(self.messages), self.scuffs.copy())
 
     def rollout(self, i: int = 0) -> Rollout:
         """The record and outcome of simulation i."""

@@ -81,6 +81,9 @@ def main(argv=None) -> int:
     ap.add_argument("--stride-criterion", action="store_true",
                     help="stage criteria test the velocity over whole strides (gait analysis, as `reflexgait simulate`) "
                          "instead of d / t_max")
+    ap.add_argument("--scuff-weight", type=float, default=0.0,
+                    help="lengthening stages add this x the scuffs per second (foot contacts shorter than 50 ms from "
+                         "1 s on) to the score: toe clearance, which the paper's contact needs")
     ap.add_argument("--knee-limit", type=float, default=None, metavar="DEG",
                     help="lengthening stages add --knee-weight x the mean excess of the peak knee angle over DEG "
                          "(OpenSim's knee_angle, > 0 hyperextended; per 0.5 s window from 1 s on) to the score, and "

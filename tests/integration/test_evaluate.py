@@ -63,3 +63,30 @@ def test_knee_track_is_the_recorded_peak_knee_per_window(speeding_walker):
     np.testing.assert_array_equal(ev.knee_track[0, :14], want)
     assert np.all(np.isnan(ev.knee_track[0, 14:])) and ev.knee_track.shape == ev.com_track.shape
     assert np.degrees(np.nanmax(ev.knee_track)) > 20  # this walker hyperextends: the track is not all flexion
+
+
+
+def test_scuffs_are_the_short_foot_contacts_of_a_1_ms_record():
+    """Evaluation.scuffs (counted in the kernel) equals an independent count on a 1 ms record: each
+    foot's contact episodes (vertical GRF > 0) that begin at or after SCUFF_FROM and end within
+    SCUFF_MAX. walk_fwd_paper brushes the ground mid-swing with each foot in every stride; the run
+    does not."""
+    from reflexcore.preset import load_preset
+    from reflexcore.simulator import SCUFF_FROM, SCUFF_MAX, simulate
+    counts = {}
+    for name in ("walk_fwd_paper", "run"):
+        p = load_preset(name)
+        ev = evaluate.evaluate_batch(p.params[None], p, duration=6.0, nthread=1)
+        r = simulate(p.params, p.qpos_si(), p.qvel_si(), 6.0, physics=p.physics, record_dt=0.001)
+        n = 0
+        for leg in (0, 1):
+            c = np.concatenate([r.grf[:, leg, 1] > 0, [False]])
+            on = np.flatnonzero(c[1:] & ~c[:-1]) + 1
+            off = np.flatnonzero(~c[1:] & c[:-1]) + 1
+            for a in on:
+                b = off[off > a]
+                if b.size and b[0] < len(r.time) and r.time[a] >= SCUFF_FROM - 1e-9 and (b[0] - a) * 0.001 < SCUFF_MAX:
+                    n += 1
+        assert ev.scuffs[0] == n, name
+        counts[name] = n
+    assert counts["walk_fwd_paper"] >= 8 and counts["run"] == 0

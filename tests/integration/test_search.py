@@ -81,6 +81,7 @@ def test_several_probes_score_the_worst_direction(hop):
     (dict(robust_per_candidate=True), "robust_per_candidate needs robust_variants > 0"),
     (dict(robust_variants=2, robust_noise=-0.1), "robust_noise = -0.1 must be >= 0"),
     (dict(knee_weight=3.0), "knee_weight needs knee_limit"),
+    (dict(scuff_weight=-2.0), "scuff_weight = -2.0 must be >= 0"),
     (dict(knee_limit=90.0), "knee_limit = 90.0 out of range [-120, 60] deg"),
     (dict(knee_limit=5.0, knee_weight=-1.0), "knee_weight = -1.0 must be >= 0"),
 ])
@@ -231,6 +232,20 @@ def test_knee_shaping_and_criterion_see_walk_fwds_hyperextended_stance():
         assert search.good_enough(stage, w.params, 4.0, 0.5, stride)[0]
         assert not search.good_enough(stage, w.params, 4.0, 0.5, stride, knee_limit=5.0)[0]
         assert search.good_enough(stage, w.params, 4.0, 0.5, stride, knee_limit=40.0)[0]
+
+
+def test_scuff_shaping_adds_the_weight_times_the_scuffs_per_second():
+    """scuff_shaped: the base score plus W x scuffs / (t_sim - 1 s); walk_fwd_paper scuffs about twice a
+    stride, so its 6 s score rises by W x more than one per second, and a stage score built from the
+    plan applies it."""
+    w = load_preset("walk_fwd_paper")
+    stage = dataclasses.replace(w, objective=dataclasses.replace(w.objective, t_max=6.0, w_act=0.0))
+    ev = evaluate.evaluate_batch(w.params[None], stage, nthread=1)
+    rate = search.scuff_rate(ev)[0]
+    assert rate == ev.scuffs[0] / (ev.t_sim[0] - 1.0) and 1.0 < rate < 3.0
+    plain = search.speed_shaped(stage.objective, 4.0)(None, ev)[0]
+    plan = SearchPlan(speed_weight=4.0, scuff_weight=10.0)
+    assert search.stage_score(stage, plan, 0)(w.params[None], ev)[0] == pytest.approx(plain + 10.0 * rate)
 
 
 def test_stride_criterion_tests_the_velocity_that_simulate_reports():
