@@ -29,9 +29,8 @@ windows cannot.
 stride_criterion makes the criterion that velocity itself (gait analysis of a recorded run).
 
 scuff_weight W adds W x the scuffs per second (foot contacts shorter than 50 ms from 1 s on,
-Evaluation.scuffs) to the lengthening stages' score. On the paper's contact a scuff of a swing foot
-costs an impulse of about 4 N s (its viscous friction), so a walker that scuffs every stride lives on
-one trajectory: a 0.005 rad/s change of its start makes it fall within 3-5 s.
+Evaluation.scuffs) to the lengthening stages' score, for toe clearance: on the paper's contact a
+swing foot brushing the ground takes an impulse of about 4 N s (OpenSim's viscous friction).
 
 knee_limit L (deg of OpenSim's knee_angle, > 0 hyperextended) adds knee_weight x the mean over 0.5 s
 windows from 1 s on of the knee's excess over L (knee_excess) to the lengthening stages' score, and
