@@ -10,7 +10,7 @@ from typing import Iterator
 import numpy as np
 
 from . import kernel
-from .names import COORDS
+from .names import COORDS, KNEES
 from .objective import cost_terms, effort_window
 from .physics import LEGACY, Physics
 from .preset import Preset, objective_for
@@ -77,8 +77,14 @@ def _pool(n: int) -> ThreadPoolExecutor:
 
 
 TRACK_DT = 0.5  # s: interval of Evaluation.com_track (every 500 steps at 1 ms)
+
+
+def first_window_after(t: float) -> int:
+    """The first column of Evaluation.knee_track whose window ((j-1), j] x TRACK_DT starts at or after t (s)."""
+    return int(np.ceil(t / TRACK_DT)) + 1
+
+
 KNEE_DT = 0.01  # s: sampling interval of the knee angles behind Evaluation.knee_track
-KNEES = [COORDS.index("knee_angle_r"), COORDS.index("knee_angle_l")]
 
 
 def shards(n: int, k: int) -> list[slice]:
@@ -132,7 +138,7 @@ def _track(sim: BatchSimulator, late_from: float | None):
     marks = sorted(set(range(every, total + 1, every)) | set(range(kevery, total + 1, kevery))
                    | ({late_step} if late_step is not None else set()))
     root = sim.lay.root_body
-    knees = sim.lay.qpos_adr[KNEES]
+    knees = sim.lay.qpos_adr[list(KNEES)]
     track = np.full((sim.nsim, total // every + 1), np.nan)
     knee = np.full((sim.nsim, -(-total // every) + 1), np.nan)  # a last, shorter window counts too
     track[:, 0] = sim.com[:, root, 0]
@@ -146,7 +152,7 @@ def _track(sim: BatchSimulator, late_from: float | None):
         alive = sim.kstep == k
         if mark % kevery == 0:
             w = -(-mark // every)  # the window (w-1, w] x TRACK_DT this sample belongs to
-            knee[alive, w] = np.fmax(knee[alive, w], sim.qpos[alive][:, knees].max(axis=1))
+            knee[alive, w] = np.fmax(knee[alive, w], sim.qpos[:, knees][alive].max(axis=1))
         if mark % every == 0:
             track[alive, mark // every] = sim.com[alive, root, 0]
     res = sim.run()

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .names import COORDS
+from .names import COORDS, KNEES
 
 CONTACT_THRESHOLD_BW = 0.05
 MIN_CONTACT = 0.030  # s
@@ -55,7 +55,6 @@ REFERENCE_FILES = {"walk": "winter_walk.csv", "run": "hamner2013_run.csv"}
 CURVE_KEYS = ("hip_deg", "knee_deg", "ankle_deg", "grf_y_bw")
 
 _I_HIP, _I_KNEE, _I_ANKLE = (COORDS.index(c) for c in ("hip_flexion_r", "knee_angle_r", "ankle_angle_r"))
-_I_KNEE_L = COORDS.index("knee_angle_l")
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -272,7 +271,7 @@ def stance_knee_peak(time, coords, grf, body_weight: float, t_start: float, *,
     g = np.asarray(grf, float)
     thr = threshold_bw * float(body_weight)
     late = t >= t_start
-    peaks = [q[late & contact(t, g[:, leg, 1], thr), i] for leg, i in ((0, _I_KNEE), (1, _I_KNEE_L))]
+    peaks = [q[late & contact(t, g[:, leg, 1], thr), i] for leg, i in enumerate(KNEES)]
     both = np.concatenate(peaks)
     return float(np.degrees(both.max())) if both.size else float("nan")
 

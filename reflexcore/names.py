@@ -8,6 +8,7 @@ COORDS: tuple[str, ...] = (
     "hip_flexion_l", "knee_angle_l", "ankle_angle_l",
 )
 TRANSLATIONAL: frozenset[str] = frozenset({"pelvis_tx", "pelvis_ty"})
+KNEES: tuple[int, ...] = (COORDS.index("knee_angle_r"), COORDS.index("knee_angle_l"))  # COORDS index, right then left
 
 # Muscle base names (OpenSim), one leg; array order of every (…, 18) muscle array is right leg then left leg.
 MUSCLE_BASES: tuple[str, ...] = (

@@ -56,8 +56,8 @@ import numpy as np
 
 from . import gait, pathway, stability
 from .atomic import atomic_write
-from .evaluate import KNEES, TRACK_DT, evaluate_batch
-from .names import COORDS
+from .evaluate import TRACK_DT, evaluate_batch, first_window_after
+from .names import COORDS, KNEES
 from .objective import PENALTY, cost_terms
 from .optimize import OptimizeSettings, load_checkpoint, optimize
 from .preset import Preset, objective_for, save_preset
@@ -77,12 +77,12 @@ def good_enough(preset, params, t_max: float, fraction: float, stride: bool = Fa
         t_sim, j = float(r.t_sim), float(cost_terms(r.distance, r.t_sim, r.effort, obj)[0])
         v = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell).mean_velocity
         v = v if np.isfinite(v) else 0.0
-        late = r.coords[r.time >= t_max / 3][:, KNEES]
+        late = r.coords[r.time >= t_max / 3][:, list(KNEES)]
         knee = np.degrees(late.max()) if late.size else np.inf
     else:
         ev = evaluate_batch(params[None, :], preset, nthread=1)
         t_sim, v, j = float(ev.t_sim[0]), float(ev.distance[0]) / t_max, float(ev.cost[0])
-        late = ev.knee_track[0, int(np.ceil(t_max / 3 / TRACK_DT)) + 1:]
+        late = ev.knee_track[0, first_window_after(t_max / 3):]
         knee = np.degrees(np.nanmax(late)) if np.isfinite(late).any() else np.inf
     sign, need = (np.sign(obj.v_tgt), fraction * abs(obj.v_tgt)) if obj.sv == 0 else (obj.sv, fraction)
     knee_ok = knee_limit is None or knee <= knee_limit
@@ -118,8 +118,7 @@ def knee_excess(knee_track, limit_deg: float, t0: float = KNEE_FROM) -> np.ndarr
     max(0, peak knee angle - limit_deg) (Evaluation.knee_track; OpenSim's knee_angle, > 0 is
     hyperextension); 0 where there is none (a fall before t0 is ranked by its survival)."""
     track = np.degrees(np.atleast_2d(np.asarray(knee_track, float)))
-    i0 = int(np.floor(t0 / TRACK_DT)) + 1
-    ex = np.maximum(track[:, i0:] - limit_deg, 0.0)
+    ex = np.maximum(track[:, first_window_after(t0):] - limit_deg, 0.0)
     n = np.sum(np.isfinite(ex), axis=1)
     return np.where(n > 0, np.nansum(ex, axis=1) / np.maximum(n, 1), 0.0)
 

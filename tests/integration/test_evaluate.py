@@ -7,6 +7,7 @@ import threading
 import numpy as np
 
 from reflexcore import evaluate, pathway
+from reflexcore.names import KNEES
 from reflexcore.preset import load_preset, objective_for
 
 
@@ -56,7 +57,7 @@ def test_knee_track_is_the_recorded_peak_knee_per_window(speeding_walker):
     w = speeding_walker  # falls at 6.28 s on its physics
     ev = evaluate.evaluate_batch(w.params[None], w, duration=8.0, nthread=1)
     r = simulate(w.params, w.qpos_si(), w.qvel_si(), 8.0, physics=w.physics, record_dt=evaluate.KNEE_DT)
-    knee = r.coords[:, evaluate.KNEES].max(axis=1)
+    knee = r.coords[:, list(KNEES)].max(axis=1)
     steps = np.round(r.time / evaluate.KNEE_DT).astype(int)  # samples every 10 ms
     per = int(round(evaluate.TRACK_DT / evaluate.KNEE_DT))
     want = [knee[0]] + [knee[(steps > (j - 1) * per) & (steps <= j * per)].max() for j in range(1, 14)]
