@@ -757,9 +757,15 @@ def test_plot_any_channel(page, tuner, fresh):
     app.set_param("c.GAS", 0.2)
     # the new run's own final record, not the pinned run's (app.final is still True until the restart)
     wait_for(lambda: app.final and app.rollout is not pinned and len(plot.series) == 5, 60, "the A/B chart")
-    app.seek(min(2.5, app._recorded_end()))  # the restart rewound playback to t = 0: show both up to here
-    wait_for(lambda: len(plot.data) == 5 and len(plot.data[0]) > 10, what="A and B data")
-    assert not np.allclose(plot.data[1], plot.data[3], equal_nan=True)
+    t_seek = app.seek(min(2.5, app._recorded_end()))  # the restart rewound playback to t = 0: show both up to here
+    # the chart drawn for the new run at t_seek, not the pin-time chart still shown until the redraw
+    wait_for(lambda: len(plot.data) == 5 and len(plot.data[0]) > 10
+             and plot.data[0][-1] == pytest.approx(t_seek, abs=0.011), what="A and B data")
+    t, a_right, _, b_right, _ = plot.data
+    gas_r = MUSCLES.index("gastroc_r")
+    assert np.allclose(a_right, app.rollout.force[np.searchsorted(app.rollout.time, t), gas_r])
+    assert np.allclose(b_right, np.interp(t, pinned.time, pinned.force[:, gas_r]), equal_nan=True)
+    assert not np.allclose(a_right, b_right, equal_nan=True)
     page.get_by_role("button", name="Remove B").click()
     wait_for(lambda: len(plot.series) == 3 and "B (pinned" not in page.locator("body").inner_text(), what="B removed")
     app.reset_all()
