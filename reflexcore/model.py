@@ -176,17 +176,19 @@ def qpos_to_coords(qpos: np.ndarray, lay: Layout) -> np.ndarray:
 
 def lowest_sphere_height(model: mujoco.MjModel, qpos: np.ndarray, data: mujoco.MjData | None = None) -> float:
     """Height (m) of the lowest point of the contact spheres above the floor at pose qpos."""
-    data = data or mujoco.MjData(model)
+    data = mujoco.MjData(model) if data is None else data
     data.qpos[:] = qpos
     mujoco.mj_kinematics(model, data)
     ids = [model.geom(n).id for n in CONTACT_SPHERES]
     return float(min(data.geom_xpos[i, 2] - model.geom_size[i, 0] for i in ids))
 
 
-def ground_corrected(model: mujoco.MjModel, qpos: np.ndarray, depth: float = STANDING_DEPTH) -> np.ndarray:
-    """Raise the pose so that no contact sphere sits deeper than `depth` (m) in the floor; never lower it."""
+def ground_corrected(model: mujoco.MjModel, qpos: np.ndarray, depth: float = STANDING_DEPTH,
+                     data: mujoco.MjData | None = None) -> np.ndarray:
+    """Raise the pose so that no contact sphere sits deeper than `depth` (m) in the floor; never lower it.
+    data: a scratch MjData of model to reuse (making one costs more than the kinematics)."""
     q = np.array(qpos, float)
-    h = lowest_sphere_height(model, q)
+    h = lowest_sphere_height(model, q, data)
     if h < -depth:
         q[model.jnt_qposadr[model.joint("pelvis_ty").id]] += (-depth - h)
     return q

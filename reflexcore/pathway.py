@@ -202,6 +202,17 @@ def validate_vector(x) -> np.ndarray:
     return a
 
 
+def validate_rows(P) -> np.ndarray:
+    """Check every row of (N, 71) parameters at once; raise the first bad row's validate_vector message."""
+    a = np.asarray(P, dtype=float)
+    if a.ndim != 2 or a.shape[1] != N_PARAMS:
+        raise ParameterError(f"parameters must have shape (N, {N_PARAMS}), got {a.shape}")
+    ok = np.isfinite(a) & (a >= LOWER) & (a <= UPPER)
+    if not ok.all():
+        validate_vector(a[int(np.flatnonzero(~ok.all(axis=1))[0])])
+    return a
+
+
 def clip_vector(x) -> np.ndarray:
     """Clip (..., 71) parameters into their bounds (a new array)."""
     return np.clip(np.asarray(x, dtype=float), LOWER, UPPER)

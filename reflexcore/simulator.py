@@ -165,6 +165,7 @@ class BatchSimulator:
         self.qfrc_contact = np.zeros((nsim, m.nv))
         self._work = work_array(m.nv)
 
+        self._kin = mujoco.MjData(self.model)  # scratch of ground_corrected
         self._allocated = False
 
     # --- setup ---------------------------------------------------------------------------------
@@ -178,8 +179,7 @@ class BatchSimulator:
         """
         n = self.nsim
         P = np.ascontiguousarray(np.broadcast_to(np.asarray(params, float), (n, pathway.N_PARAMS)))
-        for i in range(n):
-            pathway.validate_vector(P[i])
+        pathway.validate_rows(P)
         C = np.broadcast_to(np.asarray(coords, float), (n, 9))
         V = np.broadcast_to(np.asarray(velocities, float), (n, 9))
         if not (np.all(np.isfinite(C)) and np.all(np.isfinite(V))):
@@ -192,7 +192,7 @@ class BatchSimulator:
         b = self.batch
         b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
         for i in range(n):
-            self.qpos[i] = ground_corrected(self.model, coords_to_qpos(self.model, C[i], self.lay))
+            self.qpos[i] = ground_corrected(self.model, coords_to_qpos(self.model, C[i], self.lay), data=self._kin)
         self.qvel[:] = 0.0
         self.qvel[:, self.lay.dof_adr] = V
         self.ctrl[:] = 0.0

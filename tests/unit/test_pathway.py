@@ -95,6 +95,24 @@ def test_validation_messages():
         pw.validate_vector(np.zeros(70))
 
 
+def test_validate_rows_matches_validate_vector():
+    """The batch check accepts what every row's check accepts, and raises the first bad row's message."""
+    rng = np.random.default_rng(1)
+    P = rng.uniform(pw.LOWER, pw.UPPER, (6, 71))
+    assert np.array_equal(pw.validate_rows(P), P)
+    edge = np.stack([pw.LOWER, pw.UPPER])  # the bounds themselves are allowed
+    pw.validate_rows(edge)
+    P[4, pw.PARAM_INDEX["kL.RF.HAM"]] = 0.1  # antagonistic kL must be <= 0
+    P[2, pw.PARAM_INDEX["c.GLU"]] = np.nan
+    with pytest.raises(pw.ParameterError) as err:
+        pw.validate_rows(P)
+    with pytest.raises(pw.ParameterError) as ref:
+        pw.validate_vector(P[2])
+    assert str(err.value) == str(ref.value) and "c.GLU" in str(err.value)
+    with pytest.raises(pw.ParameterError, match="shape"):
+        pw.validate_rows(np.zeros((3, 70)))
+
+
 def test_dict_vector_round_trip():
     rng = np.random.default_rng(0)
     x = rng.uniform(pw.LOWER, pw.UPPER)
