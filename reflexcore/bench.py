@@ -81,19 +81,33 @@ def full_us_per_step(preset: Preset, timestep: float, steps: int, repeats: int) 
     return best
 
 
-def batch_us_per_sim_step(P, preset: Preset, timestep: float, steps: int, repeats: int, threads: int) -> float:
-    """Wall time (us) per simulation-step of a population run as shards on `threads` threads."""
+def _batch_once(P, preset: Preset, timestep: float, steps: int, threads: int) -> float:
+    """Wall time (us) per simulation-step of one population run as shards on `threads` threads."""
     from .evaluate import run_population
     from .objective import effort_window
-    best = np.inf
     t_end = steps * timestep
+    t0 = time.perf_counter()
+    res, *_ = run_population(P, preset.qpos_si(), preset.qvel_si(), t_end=t_end, effort_window=effort_window(t_end),
+                            timestep=timestep, nthread=threads, physics=preset.physics)
+    wall = time.perf_counter() - t0
+    return wall / float(np.sum(np.round(res.t_sim / timestep))) * 1e6
+
+
+def batch_us_per_sim_step(P, preset: Preset, timestep: float, steps: int, repeats: int, threads: int) -> float:
+    """Fastest of `repeats` runs of _batch_once (us per simulation-step)."""
+    return min(_batch_once(P, preset, timestep, steps, threads) for _ in range(repeats))
+
+
+def interleaved_batch_us(presets: dict[str, Preset], P, timestep: float, steps: int, repeats: int,
+                         threads: int) -> dict[str, float]:
+    """Fastest us per simulation-step of each preset's population, the presets taking turns in every
+    repeat, so that a slow spell of a shared machine costs all of them alike and their ratio holds."""
+    for pr in presets.values():  # warm up: compile, build the shard simulators
+        _batch_once(P, pr, timestep, 10, threads)
+    best = dict.fromkeys(presets, np.inf)
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        res, *_ = run_population(P, preset.qpos_si(), preset.qvel_si(), t_end=t_end, effort_window=effort_window(t_end),
-                                timestep=timestep, nthread=threads, physics=preset.physics)
-        wall = time.perf_counter() - t0
-        sim_steps = float(np.sum(np.round(res.t_sim / timestep)))
-        best = min(best, wall / sim_steps * 1e6)
+        for name, pr in presets.items():
+            best[name] = min(best[name], _batch_once(P, pr, timestep, steps, threads))
     return best
 
 
@@ -107,13 +121,20 @@ def run_bench(preset: str | Preset = "walk_fwd", *, timestep: float = DEFAULT_TI
     so their ratios are comparable; `ratios` gives hunt_crossley against mujoco."""
     preset = load_preset(preset) if isinstance(preset, str) else preset
     out = {"preset": preset.name, "timestep": timestep, "contacts": {}}
+    physics = {}
     for name in contacts:
-        physics = {"mujoco": LEGACY, "hunt_crossley": PAPER}.get(name)
-        if physics is None:
+        physics[name] = {"mujoco": LEGACY, "hunt_crossley": PAPER}.get(name)
+        if physics[name] is None:
             raise ValueError(f"contact = {name!r} unknown: one of mujoco, hunt_crossley")
-        out["contacts"][name] = bench_physics(dataclasses.replace(preset, physics=physics), timestep=timestep,
-                                              batch_size=batch_size, threads=threads, steps=steps, repeats=repeats,
-                                              generation=generation, progress=progress)
+    presets = {name: dataclasses.replace(preset, physics=ph) for name, ph in physics.items()}
+    nthread = min(threads or default_threads(), batch_size)
+    if progress:
+        progress(f"batch of {batch_size} on {nthread} threads, {' and '.join(presets)} taking turns")
+    batch = interleaved_batch_us(presets, _perturbed(preset.params, batch_size), timestep, steps, repeats, nthread)
+    for name, pr in presets.items():
+        out["contacts"][name] = bench_physics(pr, timestep=timestep, batch_size=batch_size, threads=threads,
+                                              steps=steps, repeats=repeats, generation=generation, progress=progress,
+                                              batch_us=batch[name])
     c = out["contacts"]
     if "mujoco" in c and "hunt_crossley" in c:
         m, h = c["mujoco"], c["hunt_crossley"]
@@ -127,8 +148,9 @@ def run_bench(preset: str | Preset = "walk_fwd", *, timestep: float = DEFAULT_TI
 
 
 def bench_physics(preset: Preset, *, timestep: float, batch_size: int, threads: int | None, steps: int,
-                  repeats: int, generation: bool, progress=None) -> dict:
-    """The benchmark of one physics (the preset's): bare step, full step, batch rate, a generation."""
+                  repeats: int, generation: bool, progress=None, batch_us: float | None = None) -> dict:
+    """The benchmark of one physics (the preset's): bare step, full step, batch rate, a generation.
+    batch_us: the batch rate (us per simulation-step) if already measured (interleaved_batch_us)."""
     threads = threads or default_threads()
     say = progress or (lambda msg: None)
     tag = preset.physics.contact
@@ -141,9 +163,10 @@ def bench_physics(preset: Preset, *, timestep: float, batch_size: int, threads: 
     say(f"{tag}: one simulation, muscles on")
     full = full_us_per_step(preset, timestep, steps, repeats)
     threads = min(threads, batch_size)
-    say(f"{tag}: batch of {batch_size} on {threads} threads")
-    P = _perturbed(preset.params, batch_size)
-    batch_us = batch_us_per_sim_step(P, preset, timestep, steps, repeats, threads)
+    if batch_us is None:
+        say(f"{tag}: batch of {batch_size} on {threads} threads")
+        batch_us = batch_us_per_sim_step(_perturbed(preset.params, batch_size), preset, timestep, steps, repeats,
+                                         threads)
     core_us = batch_us * threads
     out = {
         "physics": preset.physics.to_dict(),

@@ -15,7 +15,8 @@ The kernel applies these forces as generalised forces J^T F (with MuJoCo's colli
 damping and friction are stiff (d F_t / d v = 8.6 F_n per m/s near zero slip), so the kernel treats
 their dissipative part (normal damping and friction) as dampers F_d = -S v with the coefficients
 S = diag(mu(|v|) F_n / |v|, 1.5 c F_elastic) frozen over the step and the velocity taken at the end of
-the step, v + dt A F_d, where A = J M^-1 J^T is the inverse effective mass at the contact points:
+the step, v + dt A F_d, where A = J M^-1 J^T is the inverse effective mass at the contact points
+(M^-1 from MuJoCo's own sparse factor of M, qLD):
 (I + dt S A) F_d = -S v. With S >= 0 and A positive semi-definite this is stable for any step and
 cannot reverse a slip within one step; the elastic part (4/3) k sqrt(R) d^1.5 stays explicit, so a
 body at rest gets exactly F(v = 0) (see `implicit_forces`).
@@ -139,41 +140,15 @@ NROW = 2 * N_SPHERES  # rows (x, z) of each sphere
 
 
 @njit(cache=True, nogil=True)
-def _dense_mass(Mcsr, rowadr, rownnz, colind, nv, out):
-    """Dense symmetric mass matrix (nv, nv) from MuJoCo's CSR lower triangle."""
-    for i in range(nv):
-        for k in range(rownnz[i]):
-            j = colind[rowadr[i] + k]
-            v = Mcsr[rowadr[i] + k]
-            out[i, j] = v
-            out[j, i] = v
-
-
-@njit(cache=True, nogil=True)
-def _cholesky_solve(Mfull, B, nv, ncol):
-    """Solve M X = B in place of B (nv, ncol) by Cholesky; M (nv, nv) is overwritten by its factor."""
-    for j in range(nv):
-        s = Mfull[j, j]
-        for k in range(j):
-            s -= Mfull[j, k] * Mfull[j, k]
-        ljj = np.sqrt(s)
-        Mfull[j, j] = ljj
-        for i in range(j + 1, nv):
-            s = Mfull[i, j]
-            for k in range(j):
-                s -= Mfull[i, k] * Mfull[j, k]
-            Mfull[i, j] = s / ljj
+def _lt_solve(qLD, rowadr, rownnz, colind, nv, B, ncol):
+    """B <- L^-T B in place (nv, ncol), for MuJoCo's factor M = L' D L (qLD: L's rows in M's CSR layout,
+    D on the diagonal; no fill-in along the kinematic tree). Then B1' M^-1 B2 = (L^-T B1)' D^-1 (L^-T B2)."""
     for c in range(ncol):
-        for i in range(nv):
-            s = B[i, c]
-            for k in range(i):
-                s -= Mfull[i, k] * B[k, c]
-            B[i, c] = s / Mfull[i, i]
         for i in range(nv - 1, -1, -1):
-            s = B[i, c]
-            for k in range(i + 1, nv):
-                s -= Mfull[k, i] * B[k, c]
-            B[i, c] = s / Mfull[i, i]
+            xi = B[i, c]
+            if xi != 0.0:
+                for k in range(rownnz[i] - 1):
+                    B[colind[rowadr[i] + k], c] -= qLD[rowadr[i] + k] * xi
 
 
 @njit(cache=True, nogil=True)
@@ -208,11 +183,11 @@ THETA = 1.0
 
 def work_array(nv: int) -> np.ndarray:
     """Scratch of implicit_forces for a model with nv dofs."""
-    return np.zeros((max(nv, NROW), nv + NROW + 1 + 3 * NROW + 4))
+    return np.zeros((max(nv, NROW), NROW + 1 + 3 * NROW + 4))
 
 
 @njit(cache=True, nogil=True)
-def implicit_forces(geom_xpos, xanchor, xaxis, qvel, qacc, Mcsr, sphere_geom, chain, dof_hinge,
+def implicit_forces(geom_xpos, xanchor, xaxis, qvel, qacc, qLD, qLDiagInv, sphere_geom, chain, dof_hinge,
                     rowadr, rownnz, colind, radius, tab, dt, use_acc, qfrc_prev, qfrc, cforce, work):
     """Contact forces of the four spheres of one simulation, added to qfrc (nv,) as J^T F; returns how many touch.
 
@@ -222,16 +197,15 @@ def implicit_forces(geom_xpos, xanchor, xaxis, qvel, qacc, Mcsr, sphere_geom, ch
     points' acceleration by every other force, taken from the last step (J (qacc - M^-1 qfrc_prev),
     use_acc = 1; 0 on the first step): so a body at rest keeps exactly F(v = 0) and a steady creep is
     the friction law's.
-    geom_xpos (ngeom, 3), xanchor/xaxis (njnt, 3) (one dof per joint), qvel, qacc (nv,), Mcsr: MuJoCo's M;
+    geom_xpos (ngeom, 3), xanchor/xaxis (njnt, 3) (one dof per joint), qvel, qacc (nv,), qLD, qLDiagInv: MuJoCo's factor of M;
     sphere_geom (4,); chain (4, nv): 1 where the dof moves the sphere; dof_hinge (nv,): 1 hinge, 0 slide.
     qfrc_prev (nv,): this contact's generalised force of the last step. cforce (4, 2): the force (x, z) on
     each sphere's foot (N). work: work_array(nv) scratch.
     Each contact point is the middle of the overlap, (x, y, -d/2) for a sphere centre at height R - d.
     """
     nv = qvel.shape[0]
-    c0 = nv + NROW + 1
-    Mf = work[:nv, :nv]
-    X = work[:nv, nv:c0]               # M^-1 [J^T, qfrc_prev]
+    c0 = NROW + 1
+    X = work[:nv, :c0]                 # L^-T [J^T, qfrc_prev]
     JT = work[:nv, c0:c0 + NROW]       # J^T of the touching spheres' rows
     A = work[:NROW, c0 + NROW:c0 + 2 * NROW]
     S = work[:NROW, c0 + 2 * NROW:c0 + 3 * NROW]
@@ -284,27 +258,25 @@ def implicit_forces(geom_xpos, xanchor, xaxis, qvel, qacc, Mcsr, sphere_geom, ch
             qfrc_prev[j] = 0.0
         return 0
     nr = 2 * na
-    # A = J M^-1 J^T and M^-1 qfrc_prev
+    # A = J M^-1 J^T = Z' D^-1 Z and J M^-1 qfrc_prev = Z' D^-1 w, with [Z, w] = L^-T [J^T, qfrc_prev]
     for i in range(nv):
-        for j in range(nv):
-            Mf[i, j] = 0.0
         for r in range(nr):
             X[i, r] = JT[i, r]
         X[i, nr] = qfrc_prev[i]
-    _dense_mass(Mcsr, rowadr, rownnz, colind, nv, Mf)
-    _cholesky_solve(Mf, X, nv, nr + 1)
+    _lt_solve(qLD, rowadr, rownnz, colind, nv, X, nr + 1)
     for r in range(nr):
-        for c in range(nr):
+        for c in range(r, nr):
             s_ = 0.0
             for k in range(nv):
-                s_ += JT[k, r] * X[k, c]
+                s_ += X[k, r] * qLDiagInv[k] * X[k, c]
             A[r, c] = s_
+            A[c, r] = s_
     # (I - dt E A) F = F_el + E (v + dt b)
     for r in range(nr):
         b = 0.0
         if use_acc:
             for k in range(nv):
-                b += JT[k, r] * (qacc[k] - X[k, nr])
+                b += JT[k, r] * qacc[k] - X[k, r] * qLDiagInv[k] * X[k, nr]
         rhs[r] += E[r] * (vel[r] + dt * b)
         for c in range(nr):
             S[r, c] = (1.0 if r == c else 0.0) - dt * E[r] * A[r, c]
@@ -342,7 +314,7 @@ def add_forces(model, data, sphere_geom, chain, hinge, params: ContactParams, qf
     in place. Returns (4, 2): each sphere's (x, z) force on the foot (N)."""
     cforce = np.zeros((N_SPHERES, 2))
     work = work_array(model.nv)
-    implicit_forces(data.geom_xpos, data.xanchor, data.xaxis, data.qvel, data.qacc, data.M,
+    implicit_forces(data.geom_xpos, data.xanchor, data.xaxis, data.qvel, data.qacc, data.qLD, data.qLDiagInv,
                     np.asarray(sphere_geom, np.int64), np.asarray(chain, np.int64), np.asarray(hinge, np.int64),
                     *csr_table(model), params.radius, params.table(), float(model.opt.timestep), int(not first),
                     qfrc_prev, data.qfrc_applied, cforce, work)

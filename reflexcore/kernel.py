@@ -73,7 +73,7 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
                 lmt, com, qpos, qvel, ctrl, qfrc, xipos, sens, seg_x_end,
                 L, vel, act, force, u, mus, params, histL, histF, net, c_idx, dsteps,
                 lim_idx, lim_tab, idx, rec_every, rec_i, rec,
-                modes, geom_xpos, xanchor, xaxis, qacc, Mcsr, sphere_geom, chain, dof_hinge, m_csr, ctab, cforce,
+                modes, geom_xpos, xanchor, xaxis, qacc, qLD, qLDiagInv, sphere_geom, chain, dof_hinge, m_csr, ctab, cforce,
                 qfrc_contact, work, touch, scuffs):
     """Advance muscles/controller of every running simulation by one step, one simulation after the other.
 
@@ -85,7 +85,7 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
     lim_idx: (2, n_limits) qpos and dof address; idx: root body, GRF sensor addresses r/l, the segment
     bodies, then the qpos address of each COORD. Returns the number of simulations still running.
     modes: (contact code, activation code). Hunt-Crossley contact (reflexcore.contact.implicit_forces)
-    reads geom_xpos, xanchor, xaxis and the mass matrix Mcsr of each simulation; sphere_geom, chain and
+    reads geom_xpos, xanchor, xaxis and MuJoCo's factor of the mass matrix (qLD, qLDiagInv) of each simulation; sphere_geom, chain and
     dof_hinge index the spheres and their dofs, m_csr (3, ...) MuJoCo's M_rowadr, M_rownnz, M_colind
     (padded), ctab the six constants then the radius; cforce (N, 4, 2) receives each sphere's (x, z) force,
     qfrc_contact (N, nv) the contact's generalised force (kept for the next step), qacc MuJoCo's last qacc.
@@ -145,7 +145,7 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
         for j in range(nv):
             qfrc[i, j] = 0.0
         if contact_mode == CONTACT_HUNT_CROSSLEY:
-            implicit_forces(geom_xpos[i], xanchor[i], xaxis[i], qvel[i], qacc[i], Mcsr[i], sphere_geom, chain,
+            implicit_forces(geom_xpos[i], xanchor[i], xaxis[i], qvel[i], qacc[i], qLD[i], qLDiagInv[i], sphere_geom, chain,
                             dof_hinge, m_csr[0], m_csr[1], m_csr[2], radius, ctab, dt, 0 if first else 1,
                             qfrc_contact[i], qfrc[i], cforce[i], work)
         # foot contacts at k: a contact that ends within scuff_max of its start is a scuff

@@ -156,11 +156,11 @@ class BatchSimulator:
         self._ctab = np.append(self.contact.table(), self.contact.radius)
         self._chain, self._hinge = sphere_chains(m)
         self._m_csr = csr_table(m)
-        shapes = {"geom_xpos": (m.ngeom, 3), "xanchor": (m.njnt, 3), "xaxis": (m.njnt, 3), "M": (m.nM,),
-                  "qacc": (m.nv,)}
+        shapes = {"geom_xpos": (m.ngeom, 3), "xanchor": (m.njnt, 3), "xaxis": (m.njnt, 3), "qLD": (m.nC,),
+                  "qLDiagInv": (m.nv,), "qacc": (m.nv,)}
         out = {k: b.bind(k) if physics.contact == "hunt_crossley" else np.zeros((nsim, *v)) for k, v in shapes.items()}
         self.geom_xpos, self.xanchor, self.xaxis = out["geom_xpos"], out["xanchor"], out["xaxis"]
-        self.Mcsr, self.qacc = out["M"], out["qacc"]
+        self.qLD, self.qLDiagInv, self.qacc = out["qLD"], out["qLDiagInv"], out["qacc"]
         self.cforce = np.zeros((nsim, len(lay.sphere_geom), 2))
         self.qfrc_contact = np.zeros((nsim, m.nv))
         self._work = work_array(m.nv)
@@ -270,7 +270,7 @@ class BatchSimulator:
             self.L, self.vel, self.act, self.force, self.u, self._mus, self.params, self.histL, self.histF,
             self._net, pathway.C_INDEX, self.dsteps, self._lim_idx, self.lay.limit_table, self._idx,
             self.rec_every, self.rec_i, self.rec,
-            self._modes, self.geom_xpos, self.xanchor, self.xaxis, self.qacc, self.Mcsr, self.lay.sphere_geom, self._chain,
+            self._modes, self.geom_xpos, self.xanchor, self.xaxis, self.qacc, self.qLD, self.qLDiagInv, self.lay.sphere_geom, self._chain,
             self._hinge, self._m_csr, self._ctab, self.cforce, self.qfrc_contact, self._work, self.touch, self.scuffs)
 
     def step(self, nstep: int = 1) -> int:

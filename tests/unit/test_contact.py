@@ -192,3 +192,35 @@ def test_contact_constants_out_of_range_are_refused():
     bad_vt = re.sub(r'(<numeric name="contact:hunt_crossley" data="[^"]*) 0.15"', r'\1 0"', xml)
     with pytest.raises(contact.ContactError, match="transition_velocity"):
         contact_params(mujoco.MjModel.from_xml_string(bad_vt))
+
+
+def test_lt_solve_gives_the_inverse_mass_matrix_products_at_random_poses():
+    """The kernel's B1' M^-1 B2 = (L^-T B1)' D^-1 (L^-T B2) from MuJoCo's sparse factor (qLD, qLDiagInv)
+    against a dense solve of mj_fullM."""
+    model = load_model()
+    d = mujoco.MjData(model)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        d.qpos[:] = rng.normal(0.0, 0.6, model.nq)
+        mujoco.mj_forward(model, d)
+        M = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, d, M)
+        B = rng.normal(size=(model.nv, 4))
+        Z = B.copy()
+        contact._lt_solve(d.qLD, model.M_rowadr.astype(np.int64), model.M_rownnz.astype(np.int64),
+                          model.M_colind.astype(np.int64), model.nv, Z, 4)
+        ref = B.T @ np.linalg.solve(M, B)
+        assert np.allclose(Z.T @ (d.qLDiagInv[:, None] * Z), ref, rtol=0, atol=1e-10 * np.abs(ref).max())
+
+
+def test_the_kernel_reads_the_factor_of_the_current_pose():
+    """After a batch step the bound qLD is the factor of M at the new pose (the contact solve uses it)."""
+    p = load_preset("walk_fwd_paper")
+    sim = BatchSimulator(1, nthread=1, physics=PAPER)
+    sim.reset(p.params, p.qpos_si(), p.qvel_si(), t_end=0.2, record_dt=None)
+    sim.step(50)
+    d = mujoco.MjData(sim.model)
+    d.qpos[:], d.qvel[:] = sim.qpos[0], sim.qvel[0]
+    mujoco.mj_forward(sim.model, d)
+    assert np.allclose(sim.qLD[0], d.qLD, rtol=1e-12, atol=1e-12)
+    assert np.allclose(sim.qLDiagInv[0], d.qLDiagInv, rtol=1e-12, atol=0)
