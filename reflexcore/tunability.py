@@ -1,0 +1,90 @@
+"""Tunability: how often a gait survives small random changes of its 71 parameters, and a search that
+raises that rate.
+
+A slider user moves a parameter a little; a gait that falls after such a nudge is not tunable. The
+measure is the survival rate of noise draws x + sigma * N(0, I) over t_end seconds. The search climbs
+the Gaussian-smoothed score E[f(x + sigma eps)] with an antithetic estimate of its gradient (an
+evolution strategy on the mean, Salimans et al. 2017): every candidate shares the noise scale
+the user's nudges have, so the mean moves toward the middle of the surviving region instead of
+to its luckiest point.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from . import pathway
+from .evaluate import evaluate_batch
+from .preset import Preset
+
+
+@dataclass(frozen=True)
+class AscentSettings:
+    """sigma: noise per parameter (parameter units); pairs: antithetic pairs per step; lr: step in units
+    of sigma times the gradient estimate; t_end (s); late_from (s): speed is measured from then on;
+    v_target, v_tol (m/s) and speed_weight: a survivor whose late speed is off target by more than
+    v_tol loses speed_weight x the excess from its score; seed: the noise of step k is RandomState(seed + k)."""
+
+    sigma: float = 0.001
+    pairs: int = 24
+    lr: float = 0.5
+    t_end: float = 30.0
+    late_from: float = 5.0
+    v_target: float = 1.2
+    v_tol: float = 0.04
+    speed_weight: float = 2.0
+    seed: int = 10000
+
+    def __post_init__(self) -> None:
+        checks = {"sigma": (1e-6, 0.1), "pairs": (2, 512), "lr": (1e-3, 10.0), "t_end": (1.0, 3600.0),
+                  "v_tol": (0.0, 5.0), "speed_weight": (0.0, 100.0), "seed": (0, 2**31 - 1)}
+        for name, (lo, hi) in checks.items():
+            v = getattr(self, name)
+            if not (lo <= v <= hi):
+                raise ValueError(f"{name} = {v} out of range [{lo:g}, {hi:g}]")
+        if not 0.0 < self.late_from < self.t_end:
+            raise ValueError(f"late_from = {self.late_from} out of range (0, t_end = {self.t_end:g}) s")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def survival_score(preset: Preset, X: np.ndarray, s: AscentSettings, nthread: int | None = None):
+    """(f, alive, v) of each row of X (N, 71) from the preset's start: f = t_sim / t_end minus the speed
+    penalty of a survivor, alive = walked t_end, v = the COM's speed from late_from on (m/s)."""
+    ev = evaluate_batch(pathway.clip_vector(X), preset, duration=s.t_end, nthread=nthread, late_from=s.late_from)
+    v = ev.late_distance / (s.t_end - s.late_from)
+    alive = ev.t_sim >= s.t_end - 1e-6
+    penalty = np.where(alive, np.maximum(0.0, np.abs(v - s.v_target) - s.v_tol), 0.0)
+    return ev.t_sim / s.t_end - s.speed_weight * penalty, alive, v
+
+
+def antithetic_gradient(f: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """Ascent direction of E[f(x + sigma eps)] from scores f (2P,) of x + sigma eps_i (first P) and
+    x - sigma eps_i (last P), eps (P, n): the standardised scores' antithetic differences times eps,
+    averaged; proportional to sigma times the smoothed gradient, so scale-free in f."""
+    P = eps.shape[0]
+    z = (f - f.mean()) / (f.std() + 1e-9)
+    return (z[:P] - z[P:]) @ eps / (2 * P)
+
+
+def ascent_step(preset: Preset, x: np.ndarray, k: int, s: AscentSettings, nthread: int | None = None):
+    """Step k (0-based) from x: the new mean and the step's (f, alive) of its 2 x pairs draws."""
+    eps = np.random.RandomState(s.seed + k).randn(s.pairs, pathway.N_PARAMS)
+    X = np.concatenate([x + s.sigma * eps, x - s.sigma * eps])
+    f, alive, _ = survival_score(preset, X, s, nthread)
+    return pathway.clip_vector(x + s.lr * s.sigma * antithetic_gradient(f, eps)), f, alive
+
+
+def noise_survival(preset: Preset, params, sigma: float, seeds, *, t_end: float = 30.0,
+                   nthread: int | None = None) -> np.ndarray:
+    """(len(seeds), 8) bool: which of the 8 draws params + sigma * RandomState(seed).randn(8, 71)
+    (clipped to the bounds) walk t_end seconds from the preset's start; seed 0 is the gait test's."""
+    x = np.asarray(params, float)
+    rows = []
+    for seed in seeds:
+        E = sigma * np.random.RandomState(int(seed)).randn(8, pathway.N_PARAMS)
+        rows.append(evaluate_batch(pathway.clip_vector(x + E), preset, duration=t_end, nthread=nthread).t_sim
+                    >= t_end - 1e-6)
+    return np.array(rows)

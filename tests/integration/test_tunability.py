@@ -1,0 +1,100 @@
+"""reflexcore.tunability and tools/tune_survival.py: the gradient estimate, the survival measure, and the
+tool's checkpoint, resume and refusals on short runs."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from reflexcore import pathway
+from reflexcore.preset import load_preset
+from reflexcore.tunability import AscentSettings, antithetic_gradient, ascent_step, noise_survival, survival_score
+
+ROOT = Path(__file__).resolve().parents[2]
+SHORT = dict(pairs=3, t_end=1.0, late_from=0.5)  # 6 one-second walks per step
+
+
+def test_antithetic_gradient_points_up_a_known_slope():
+    """On f(x) = -|x - c|^2 the estimate from many pairs lines up with the true gradient at x, and flipping
+    the sign of f flips it (a sign error in the pairing would fail both)."""
+    rng = np.random.default_rng(0)
+    n, sigma, P = 71, 0.01, 4000
+    x, c = rng.normal(size=n), rng.normal(size=n)
+    eps = rng.normal(size=(P, n))
+    X = np.concatenate([x + sigma * eps, x - sigma * eps])
+    f = -np.sum((X - c) ** 2, axis=1)
+    g = antithetic_gradient(f, eps)
+    true = -2 * (x - c)
+    cos = g @ true / np.linalg.norm(g) / np.linalg.norm(true)
+    assert cos > 0.9, cos
+    assert np.allclose(antithetic_gradient(-f, eps), -g)
+
+
+def test_survival_score_penalises_an_off_target_speed_only_for_survivors():
+    """The walker survives a 1 s run with full credit at a generous tolerance; a target far from its
+    speed costs speed_weight x the excess; a set that falls is scored by its survival time alone."""
+    walk, mean = load_preset("walk_fwd_robust"), load_preset("initial_mean")
+    X = np.stack([walk.params, mean.params])
+    loose = AscentSettings(t_end=1.5, late_from=0.5, v_tol=5.0)
+    f, alive, v = survival_score(walk, X, loose, nthread=1)
+    assert alive.tolist() == [True, False] and f[0] == 1.0 and 0 < f[1] < 1
+    off = AscentSettings(t_end=1.5, late_from=0.5, v_target=v[0] + 1.0, v_tol=0.5, speed_weight=2.0)
+    f2, _, _ = survival_score(walk, X, off, nthread=1)
+    assert f2[0] == pytest.approx(1.0 - 2.0 * 0.5, abs=1e-12) and f2[1] == f[1]
+
+
+def test_noise_survival_uses_the_gait_tests_draws():
+    """Seed 0's draws are the gait test's 0.001 * RandomState(0).randn(8, 71), clipped: one of them alone,
+    simulated directly, agrees with its entry."""
+    walk = load_preset("walk_fwd_robust")
+    alive = noise_survival(walk, walk.params, 0.001, [0], t_end=2.0, nthread=1)
+    assert alive.shape == (1, 8)
+    from reflexcore.evaluate import evaluate_batch
+    E = 0.001 * np.random.RandomState(0).randn(8, 71)
+    t = evaluate_batch(pathway.clip_vector(walk.params + E[3])[None], walk, duration=2.0, nthread=1).t_sim[0]
+    assert alive[0, 3] == (t >= 2.0 - 1e-6)
+
+
+def test_ascent_step_moves_the_mean_within_the_bounds():
+    """One step moves the mean by lr * sigma * the estimate (about sigma per parameter), and stays in
+    the parameters' bounds."""
+    walk = load_preset("walk_fwd_robust")
+    s = AscentSettings(**SHORT)
+    x1, f, alive = ascent_step(walk, walk.params, 0, s, nthread=1)
+    assert f.shape == (6,) and alive.shape == (6,)
+    step = np.abs(x1 - walk.params)
+    assert 0 < step.max() < 10 * s.sigma and np.all(x1 >= pathway.LOWER) and np.all(x1 <= pathway.UPPER)
+
+
+def _tool(*args):
+    return subprocess.run([sys.executable, str(ROOT / "tools" / "tune_survival.py"), *args], capture_output=True,
+                          text=True, timeout=600, cwd=ROOT)
+
+
+def test_tool_resumes_bit_for_bit_and_refuses_what_it_must(tmp_path):
+    start = str(ROOT / "presets" / "walk_fwd_robust.toml")
+    opts = ["--pairs", "3", "--t-end", "1", "--late-from", "0.5"]
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    r = _tool(start, str(a), "--steps", "2", *opts)
+    assert r.returncode == 0, r.stderr
+    assert _tool(start, str(b), "--steps", "1", *opts).returncode == 0
+    r = _tool(start, str(b), "--steps", "2", *opts)
+    assert r.returncode == 0 and "resuming at step 1" in r.stdout
+    xa = json.loads(Path(str(a) + ".ckpt.json").read_text())["x"]
+    xb = json.loads(Path(str(b) + ".ckpt.json").read_text())["x"]
+    assert xa == xb
+    out = load_preset(a)
+    assert np.array_equal(out.params, np.array(xa)) and out.meta["search_tunable"]["steps"] == 2
+    # other settings on the same checkpoint, an existing OUT without a checkpoint, a bad setting
+    r = _tool(start, str(a), "--steps", "3", "--pairs", "4", "--t-end", "1", "--late-from", "0.5")
+    assert r.returncode == 2 and "other settings" in r.stderr and "Traceback" not in r.stderr
+    c = tmp_path / "c.toml"
+    c.write_text("keep me")
+    r = _tool(start, str(c), "--steps", "1", *opts)
+    assert r.returncode == 2 and "exists" in r.stderr and c.read_text() == "keep me"
+    r = _tool(start, str(tmp_path / "d.toml"), "--sigma", "5", *opts)
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "sigma = 5.0 out of range" in r.stderr

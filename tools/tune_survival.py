@@ -1,0 +1,88 @@
+"""Raise a gait's survival under small parameter noise (reflexcore.tunability: antithetic ES on the mean).
+
+Usage: python tools/tune_survival.py PRESET OUT.toml [--steps N] [--sigma S] [--pairs P] [--lr L]
+       [--seed K] [--threads T] [--force]
+After every step the state goes to OUT.toml.ckpt.json (atomic JSON) and the current mean to OUT.toml;
+the same command continues from the checkpoint, bit for bit. Progress: one line per step.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from reflexcore.atomic import atomic_write
+from reflexcore.preset import PresetError, load_preset, save_preset
+from reflexcore.tunability import AscentSettings, ascent_step
+
+FORMAT = "reflexgait-tune-survival-1"
+
+
+def _fail(msg: str) -> int:
+    print(f"tune_survival: {msg}", file=sys.stderr)
+    return 2
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("preset")
+    ap.add_argument("out")
+    ap.add_argument("--steps", type=int, default=60, help="total steps (a resume runs up to this many)")
+    d = AscentSettings()
+    for f in dataclasses.fields(AscentSettings):
+        ap.add_argument("--" + f.name.replace("_", "-"), type=type(getattr(d, f.name)), default=getattr(d, f.name))
+    ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--force", action="store_true", help="replace OUT without a checkpoint of this run")
+    a = ap.parse_args(argv)
+    if not 1 <= a.steps <= 100000:
+        return _fail(f"steps = {a.steps} out of range [1, 100000]")
+    try:
+        s = AscentSettings(**{f.name: getattr(a, f.name) for f in dataclasses.fields(AscentSettings)})
+        start = load_preset(a.preset)
+    except (ValueError, PresetError, OSError) as e:
+        return _fail(str(e))
+    out, ckpt = Path(a.out), Path(a.out + ".ckpt.json")
+    x, k = start.params.copy(), 0
+    if ckpt.exists():
+        try:
+            doc = json.loads(ckpt.read_text())
+            if doc.get("format") != FORMAT:
+                return _fail(f"{ckpt}: not a checkpoint of this tool")
+            if doc["settings"] != s.to_dict() or doc["start"] != start.params.tolist():
+                return _fail(f"{ckpt}: made with other settings or another start; use another OUT")
+            if doc["mujoco"] != mujoco.__version__:
+                return _fail(f"{ckpt}: made under MuJoCo {doc['mujoco']}, this is {mujoco.__version__}")
+            x, k = np.array(doc["x"], float), int(doc["step"])
+        except (KeyError, TypeError, ValueError) as e:
+            return _fail(f"{ckpt}: unreadable checkpoint ({e})")
+        print(f"resuming at step {k}")
+    elif out.exists() and not a.force:
+        return _fail(f"{out} exists; pass --force to replace it")
+    command = "python tools/tune_survival.py " + " ".join(shlex.quote(v) for v in (argv or sys.argv[1:]))
+    try:
+        while k < a.steps:
+            t0 = time.perf_counter()
+            x, f, alive = ascent_step(start, x, k, s, a.threads)
+            k += 1
+            atomic_write(ckpt, json.dumps({"format": FORMAT, "settings": s.to_dict(), "start": start.params.tolist(),
+                                           "mujoco": mujoco.__version__, "step": k, "x": x.tolist()}))
+            meta = dict(start.meta)
+            meta["search_tunable"] = {"command": command, "steps": k, "mujoco": mujoco.__version__, **s.to_dict()}
+            save_preset(dataclasses.replace(start, params=x, meta=meta), out)
+            print(f"step {k}/{a.steps}: draws walking {s.t_end:g} s {int(alive.sum())}/{alive.size}, "
+                  f"mean score {f.mean():.3f} ({time.perf_counter() - t0:.0f} s)", flush=True)
+    except KeyboardInterrupt:
+        print(f"stopped after step {k}; the same command continues", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
