@@ -93,11 +93,6 @@ def _batch_once(P, preset: Preset, timestep: float, steps: int, threads: int) ->
     return wall / float(np.sum(np.round(res.t_sim / timestep))) * 1e6
 
 
-def batch_us_per_sim_step(P, preset: Preset, timestep: float, steps: int, repeats: int, threads: int) -> float:
-    """Fastest of `repeats` runs of _batch_once (us per simulation-step)."""
-    return min(_batch_once(P, preset, timestep, steps, threads) for _ in range(repeats))
-
-
 def interleaved_batch_us(presets: dict[str, Preset], P, timestep: float, steps: int, repeats: int,
                          threads: int) -> dict[str, float]:
     """Fastest us per simulation-step of each preset's population, the presets taking turns in every
@@ -148,9 +143,9 @@ def run_bench(preset: str | Preset = "walk_fwd", *, timestep: float = DEFAULT_TI
 
 
 def bench_physics(preset: Preset, *, timestep: float, batch_size: int, threads: int | None, steps: int,
-                  repeats: int, generation: bool, progress=None, batch_us: float | None = None) -> dict:
-    """The benchmark of one physics (the preset's): bare step, full step, batch rate, a generation.
-    batch_us: the batch rate (us per simulation-step) if already measured (interleaved_batch_us)."""
+                  repeats: int, generation: bool, batch_us: float, progress=None) -> dict:
+    """The benchmark of one physics (the preset's): bare step, full step, a generation, and the batch
+    rate batch_us (us per simulation-step) measured by interleaved_batch_us."""
     threads = threads or default_threads()
     say = progress or (lambda msg: None)
     tag = preset.physics.contact
@@ -163,10 +158,6 @@ def bench_physics(preset: Preset, *, timestep: float, batch_size: int, threads: 
     say(f"{tag}: one simulation, muscles on")
     full = full_us_per_step(preset, timestep, steps, repeats)
     threads = min(threads, batch_size)
-    if batch_us is None:
-        say(f"{tag}: batch of {batch_size} on {threads} threads")
-        batch_us = batch_us_per_sim_step(_perturbed(preset.params, batch_size), preset, timestep, steps, repeats,
-                                         threads)
     core_us = batch_us * threads
     out = {
         "physics": preset.physics.to_dict(),

@@ -136,11 +136,17 @@ def start_basin(preset, params, noise: float, *, n: int = 8, t_end: float = 10.0
                      for d in np.random.RandomState(seed).randn(n, len(COORDS)) * noise])
 
 
+def neighbour_fall_times(preset, params, sigma: float, *, n: int, t_end: float, seed: int,
+                         nthread: int | None = 1) -> np.ndarray:
+    """(n,) s, in draw order: when the neighbours params + sigma x RandomState(seed).randn(n, 71)
+    (parameter units, clipped to the bounds) fall from the preset's start (t_end if not)."""
+    P = pathway.clip_vector(np.asarray(params, float) + sigma * np.random.RandomState(seed).randn(n, pathway.N_PARAMS))
+    return evaluate_batch(P, preset, duration=float(t_end), nthread=nthread).t_sim
+
+
 def parameter_neighbourhood(preset, params, sigma: float, *, n: int = 48, t_end: float = 30.0, seed: int = 1,
                             nthread: int = 1) -> np.ndarray:
-    """(n,) s, sorted: when n neighbours params + sigma x standard normal (parameter units, clipped to the
-    bounds) fall from the preset's start (t_end if not). A lengthening search samples exactly such
+    """(n,) s, sorted: neighbour_fall_times. A lengthening search samples exactly such
     neighbours: if even at sigma 0.002 they all fall long before the centre does, the centre's survival
     is a lucky trajectory and ranking by survival only selects luckier ones (README, hop provenance)."""
-    P = pathway.clip_vector(np.asarray(params, float) + sigma * np.random.RandomState(seed).randn(n, pathway.N_PARAMS))
-    return np.sort(evaluate_batch(P, preset, duration=float(t_end), nthread=nthread).t_sim)
+    return np.sort(neighbour_fall_times(preset, params, sigma, n=n, t_end=t_end, seed=seed, nthread=nthread))

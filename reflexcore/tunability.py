@@ -17,6 +17,7 @@ import numpy as np
 from . import pathway
 from .evaluate import evaluate_batch
 from .preset import Preset
+from .stability import neighbour_fall_times
 
 
 @dataclass(frozen=True)
@@ -81,10 +82,5 @@ def noise_survival(preset: Preset, params, sigma: float, seeds, *, t_end: float 
                    nthread: int | None = None) -> np.ndarray:
     """(len(seeds), 8) bool: which of the 8 draws params + sigma * RandomState(seed).randn(8, 71)
     (clipped to the bounds) walk t_end seconds from the preset's start; seed 0 is the gait test's."""
-    x = np.asarray(params, float)
-    rows = []
-    for seed in seeds:
-        E = sigma * np.random.RandomState(int(seed)).randn(8, pathway.N_PARAMS)
-        rows.append(evaluate_batch(pathway.clip_vector(x + E), preset, duration=t_end, nthread=nthread).t_sim
-                    >= t_end - 1e-6)
-    return np.array(rows)
+    return np.array([neighbour_fall_times(preset, params, sigma, n=8, t_end=t_end, seed=int(seed), nthread=nthread)
+                     >= t_end - 1e-6 for seed in seeds])
