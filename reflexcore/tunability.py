@@ -17,6 +17,7 @@ import numpy as np
 from . import pathway
 from .evaluate import evaluate_batch
 from .preset import Preset
+from .simulator import DEFAULT_TIMESTEP
 from .stability import neighbour_fall_times
 
 
@@ -25,7 +26,9 @@ class AscentSettings:
     """sigma: noise per parameter (parameter units); pairs: antithetic pairs per step; lr: step in units
     of sigma times the gradient estimate; t_end (s); late_from (s): speed is measured from then on;
     v_target, v_tol (m/s) and speed_weight: a survivor whose late speed is off target by more than
-    v_tol loses speed_weight x the excess from its score; seed: the noise of step k is RandomState(seed + k)."""
+    v_tol loses speed_weight x the excess from its score; seed: the noise of step k is RandomState(seed + k);
+    fine_pairs: the last this many pairs run at half the default time step, so the climb cannot fit the
+    trajectories of one step size (a gait that only survives at 1 ms is not a gait)."""
 
     sigma: float = 0.001
     pairs: int = 24
@@ -36,6 +39,7 @@ class AscentSettings:
     v_tol: float = 0.04
     speed_weight: float = 2.0
     seed: int = 10000
+    fine_pairs: int = 0
 
     def __post_init__(self) -> None:
         checks = {"sigma": (1e-6, 0.1), "pairs": (2, 512), "lr": (1e-3, 10.0), "t_end": (1.0, 3600.0),
@@ -44,6 +48,8 @@ class AscentSettings:
             v = getattr(self, name)
             if not (lo <= v <= hi):
                 raise ValueError(f"{name} = {v} out of range [{lo:g}, {hi:g}]")
+        if not 0 <= self.fine_pairs <= self.pairs:
+            raise ValueError(f"fine_pairs = {self.fine_pairs} out of range [0, pairs = {self.pairs}]")
         if not 0.0 < self.late_from < self.t_end:
             raise ValueError(f"late_from = {self.late_from} out of range (0, t_end = {self.t_end:g}) s")
 
@@ -51,10 +57,12 @@ class AscentSettings:
         return asdict(self)
 
 
-def survival_score(preset: Preset, X: np.ndarray, s: AscentSettings, nthread: int | None = None):
+def survival_score(preset: Preset, X: np.ndarray, s: AscentSettings, nthread: int | None = None,
+                   timestep: float = DEFAULT_TIMESTEP):
     """(f, alive, v) of each row of X (N, 71) from the preset's start: f = t_sim / t_end minus the speed
     penalty of a survivor, alive = walked t_end, v = the COM's speed from late_from on (m/s)."""
-    ev = evaluate_batch(pathway.clip_vector(X), preset, duration=s.t_end, nthread=nthread, late_from=s.late_from)
+    ev = evaluate_batch(pathway.clip_vector(X), preset, duration=s.t_end, nthread=nthread, late_from=s.late_from,
+                        timestep=timestep)
     v = ev.late_distance / (s.t_end - s.late_from)
     alive = ev.t_sim >= s.t_end - 1e-6
     penalty = np.where(alive, np.maximum(0.0, np.abs(v - s.v_target) - s.v_tol), 0.0)
@@ -71,10 +79,15 @@ def antithetic_gradient(f: np.ndarray, eps: np.ndarray) -> np.ndarray:
 
 
 def ascent_step(preset: Preset, x: np.ndarray, k: int, s: AscentSettings, nthread: int | None = None):
-    """Step k (0-based) from x: the new mean and the step's (f, alive) of its 2 x pairs draws."""
+    """Step k (0-based) from x: the new mean and the step's (f, alive) of its 2 x pairs draws (x + sigma eps_i,
+    then x - sigma eps_i); the last fine_pairs pairs run at half the default time step."""
     eps = np.random.RandomState(s.seed + k).randn(s.pairs, pathway.N_PARAMS)
     X = np.concatenate([x + s.sigma * eps, x - s.sigma * eps])
-    f, alive, _ = survival_score(preset, X, s, nthread)
+    fine = np.tile(np.arange(s.pairs) >= s.pairs - s.fine_pairs, 2)
+    f, alive = np.empty(len(X)), np.empty(len(X), bool)
+    for rows, dt in ((~fine, DEFAULT_TIMESTEP), (fine, DEFAULT_TIMESTEP / 2)):
+        if rows.any():
+            f[rows], alive[rows], _ = survival_score(preset, X[rows], s, nthread, timestep=dt)
     return pathway.clip_vector(x + s.lr * s.sigma * antithetic_gradient(f, eps)), f, alive
 
 

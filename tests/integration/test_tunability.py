@@ -70,6 +70,24 @@ def test_ascent_step_moves_the_mean_within_the_bounds():
     assert 0 < step.max() < 10 * s.sigma and np.all(x1 >= pathway.LOWER) and np.all(x1 <= pathway.UPPER)
 
 
+def test_fine_pairs_run_at_half_the_time_step():
+    """With fine_pairs = 1 of 2, the last pair's two draws (rows 1 and 3) score as they do simulated at
+    0.5 ms, the others as at 1 ms; a set that falls within the run tells the two step sizes apart (its
+fall times differ between them in a coarse and a fine row)."""
+    mean = load_preset("initial_mean")
+    s = AscentSettings(pairs=2, fine_pairs=1, t_end=1.5, late_from=0.5)
+    _, f, _ = ascent_step(mean, mean.params, 0, s, nthread=1)
+    eps = np.random.RandomState(s.seed).randn(2, pathway.N_PARAMS)
+    X = np.concatenate([mean.params + s.sigma * eps, mean.params - s.sigma * eps])
+    coarse, _, _ = survival_score(mean, X, s, nthread=1, timestep=0.001)
+    fine, _, _ = survival_score(mean, X, s, nthread=1, timestep=0.0005)
+    assert np.all(coarse < 1)
+    assert np.array_equal(f, np.where([False, True, False, True], fine, coarse))
+    assert not np.array_equal(f, coarse) and not np.array_equal(f, fine)  # both step sizes show
+    with pytest.raises(ValueError, match=r"fine_pairs = 3 out of range \[0, pairs = 2\]"):
+        AscentSettings(pairs=2, fine_pairs=3)
+
+
 def _tool(*args):
     return subprocess.run([sys.executable, str(ROOT / "tools" / "tune_survival.py"), *args], capture_output=True,
                           text=True, timeout=600, cwd=ROOT)
