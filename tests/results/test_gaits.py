@@ -115,6 +115,21 @@ def test_walk_fwd_robust_walks_and_outlasts_walk_fwd_under_perturbations():
     assert alive["walk_fwd_robust"] > alive["walk_fwd"], alive
 
 
+def test_walk_fwd_tunable_keeps_walking_after_most_nudges():
+    """walk_fwd_tunable (docs/results.md, 'Fragility') walks 30 s at 1.0-1.3 m/s, also at dt 0.5 ms, and of the
+    gait test's 8 draws of 0.001 noise on all 71 parameters at least 6 keep walking 30 s (measured: 6),
+    more than walk_fwd_robust's (4)."""
+    from reflexcore.evaluate import evaluate_batch
+    from reflexcore.tunability import noise_survival
+    tun, rob = load_preset("walk_fwd_tunable"), load_preset("walk_fwd_robust")
+    r = simulate(tun.params, tun.qpos_si(), tun.qvel_si(), 30.0)
+    s = summarize(r, tun.objective)
+    assert not s["fell"] and s["gait"] == "walk" and 1.0 < s["velocity"] < 1.3, s
+    assert evaluate_batch(tun.params[None], tun, timestep=0.0005).t_sim[0] >= 30.0 - 1e-6
+    alive = {p.name: int(noise_survival(p, p.params, 0.001, [0]).sum()) for p in (tun, rob)}
+    assert alive["walk_fwd_tunable"] >= 6 and alive["walk_fwd_tunable"] > alive["walk_fwd_robust"], alive
+
+
 def test_the_run_runs_with_flight_and_the_papers_stride(thirty_seconds):
     """README ('Gait presets'): the run (its row is tested above, on the paper's physics) has flight
     phases and no double support, alternates its feet, and its strides are near the paper's Table 1
