@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 import time
 
+from app.ui import DEFAULT_PRESET
+
 
 def _port(text: str) -> int:
     try:
@@ -23,7 +25,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="address to bind (default 127.0.0.1: this machine only; any other address warns and "
                         "requires the access token printed in the URL)")
     p.add_argument("--port", type=_port, default=8080, help="HTTP/websocket port (default 8080)")
-    p.add_argument("--preset", default="walk_fwd", help="preset loaded at start (name or .toml path)")
+    p.add_argument("--preset", default=DEFAULT_PRESET,
+                   help=f"preset loaded at start (name or .toml path; default {DEFAULT_PRESET})")
     p.add_argument("--no-auth", action="store_true",
                    help="beyond loopback, do not require the access token (anyone who reaches the port "
                         "controls the tuner)")

@@ -26,6 +26,7 @@ import viser
 
 from reflexcore.preset import Preset, PresetError, load_preset
 
+from . import DEFAULT_PRESET
 from .events import Events
 from .guard import MessageGuard
 from .optimizer import OptimizerController
@@ -107,7 +108,7 @@ def _locked(method):
 class TunerApp:
     """The tuner behind one viser server (see module docstring)."""
 
-    def __init__(self, server: viser.ViserServer, *, preset: str = "walk_fwd", presets_dir: Path | None = None,
+    def __init__(self, server: viser.ViserServer, *, preset: str = DEFAULT_PRESET, presets_dir: Path | None = None,
                  workdir: Path | None = None, rerun_port: int | None = None, fps: float = FPS,
                  opt_workers: int | None = None):
         self.server = server
@@ -800,7 +801,7 @@ def log_error(where: str, e: BaseException) -> None:
     print(f"reflexgait: error in {where}{at}: {type(e).__name__}: {msg}", file=sys.stderr, flush=True)
 
 
-def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "walk_fwd", rerun_port: int | None = None,
+def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = DEFAULT_PRESET, rerun_port: int | None = None,
           token: str | None = None, **kw) -> tuple[viser.ViserServer, TunerApp]:
     """Start a viser server with the tuner on it (returns immediately; threads keep it running).
     With `token`, every HTTP request and websocket must carry it (see app.ui.access)."""
@@ -816,4 +817,4 @@ def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "walk_fwd", r
     return server, app
 
 
-__all__ = ["TunerApp", "PresetLibrary", "serve"]
+__all__ = ["DEFAULT_PRESET", "TunerApp", "PresetLibrary", "serve"]
