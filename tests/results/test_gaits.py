@@ -96,37 +96,38 @@ def test_preset_meets_its_row(name, thirty_seconds):
     assert s["gait"] == klass, f"{name}: gait class {s['gait']!r}, expected {klass!r}"
 
 
-def test_walk_fwd_robust_walks_and_outlasts_walk_fwd_under_perturbations():
-    """walk_fwd_robust (the slider preset) walks 30 s, also at dt 0.5 ms, and more of 8 fixed
-    0.001-noise copies of it keep walking for 30 s than of walk_fwd (README, 'Gait presets')."""
-    import numpy as np
+@pytest.fixture(scope="module")
+def nudged_survivors():
+    """How many of the gait test's 8 draws of 0.001 noise on all 71 parameters (RandomState(0), clipped)
+    keep each forward walker walking 30 s (reflexcore.tunability.noise_survival, seed 0)."""
+    from reflexcore.tunability import noise_survival
+    return {name: int(noise_survival(p, p.params, 0.001, [0]).sum())
+            for name, p in ((n, load_preset(n)) for n in ("walk_fwd", "walk_fwd_robust", "walk_fwd_tunable"))}
 
+
+def _walk_at_both_steps(name: str) -> dict:
+    """summarize() of the preset's 30 s at 1 ms, after asserting it also walks 30 s at dt 0.5 ms."""
     from reflexcore.evaluate import evaluate_batch
-    from reflexcore.pathway import clip_vector
-    rob, fra = load_preset("walk_fwd_robust"), load_preset("walk_fwd")
-    r = simulate(rob.params, rob.qpos_si(), rob.qvel_si(), 30.0)
-    s = summarize(r, rob.objective)
+    p = load_preset(name)
+    assert evaluate_batch(p.params[None], p, timestep=0.0005).t_sim[0] >= 30.0 - 1e-6, f"{name} falls at 0.5 ms"
+    return summarize(simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics), p.objective)
+
+
+def test_walk_fwd_robust_walks_and_outlasts_walk_fwd_under_perturbations(nudged_survivors):
+    """walk_fwd_robust walks 30 s, also at dt 0.5 ms, and more of 8 fixed 0.001-noise copies of it keep
+    walking for 30 s than of walk_fwd (README, 'Gait presets')."""
+    s = _walk_at_both_steps("walk_fwd_robust")
     assert not s["fell"] and s["gait"] == "walk" and 1.0 < s["velocity"] < 1.3
-    half = evaluate_batch(rob.params[None], rob, timestep=0.0005)
-    assert half.t_sim[0] >= 30.0 - 1e-6
-    noise = 0.001 * np.random.RandomState(0).randn(8, 71)
-    alive = {p.name: int(np.sum(evaluate_batch(clip_vector(p.params + noise), p).t_sim >= 30.0 - 1e-6))
-             for p in (rob, fra)}
-    assert alive["walk_fwd_robust"] > alive["walk_fwd"], alive
+    assert nudged_survivors["walk_fwd_robust"] > nudged_survivors["walk_fwd"], nudged_survivors
 
 
-def test_walk_fwd_tunable_keeps_walking_after_most_nudges():
+def test_walk_fwd_tunable_keeps_walking_after_most_nudges(nudged_survivors):
     """walk_fwd_tunable (docs/results.md, 'Fragility') walks 30 s at 1.0-1.3 m/s, also at dt 0.5 ms, and of the
     gait test's 8 draws of 0.001 noise on all 71 parameters at least 6 keep walking 30 s (measured: 6),
     more than walk_fwd_robust's (4)."""
-    from reflexcore.evaluate import evaluate_batch
-    from reflexcore.tunability import noise_survival
-    tun, rob = load_preset("walk_fwd_tunable"), load_preset("walk_fwd_robust")
-    r = simulate(tun.params, tun.qpos_si(), tun.qvel_si(), 30.0)
-    s = summarize(r, tun.objective)
+    s = _walk_at_both_steps("walk_fwd_tunable")
     assert not s["fell"] and s["gait"] == "walk" and 1.0 < s["velocity"] < 1.3, s
-    assert evaluate_batch(tun.params[None], tun, timestep=0.0005).t_sim[0] >= 30.0 - 1e-6
-    alive = {p.name: int(noise_survival(p, p.params, 0.001, [0]).sum()) for p in (tun, rob)}
+    alive = nudged_survivors
     assert alive["walk_fwd_tunable"] >= 6 and alive["walk_fwd_tunable"] > alive["walk_fwd_robust"], alive
 
 
