@@ -9,6 +9,7 @@ import re
 import socket
 import subprocess
 import sys
+import threading
 import time
 import urllib.request
 from pathlib import Path
@@ -53,6 +54,25 @@ def start(cache: Path) -> tuple[subprocess.Popen, str]:
     return proc, url
 
 
+class poll_gets:
+    """GET the page every 0.25 s on a thread until stop(): answered holds (end time, seconds) of each."""
+
+    def __init__(self, url: str):
+        self.answered: list[tuple[float, float]] = []
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(url,), daemon=True)
+        self._thread.start()
+
+    def _run(self, url: str) -> None:
+        while not self._done.wait(0.25):
+            dt = get_s(url)
+            self.answered.append((time.perf_counter(), dt))
+
+    def stop(self) -> None:
+        self._done.set()
+        self._thread.join(timeout=15)
+
+
 def stop(proc: subprocess.Popen) -> None:
     proc.terminate()
     try:
@@ -69,15 +89,19 @@ def test_kernel_warms_up_in_the_background(browser, tmp_path):
     cache = tmp_path / "numba-cache"  # empty: the first start compiles the kernel
     proc, url = start(cache)
     try:
+        gets = poll_gets(url)  # from the server's start, while the page loads and the kernel warms up
         page = browser.new_page()
         page.goto(url)
         body = lambda: page.locator("body").inner_text()  # noqa: E731
         wait_for(lambda: "Simulation kernel: warming up" in body(), 60, "the warming-up line")
-        latencies = []
+        t0 = last_warming = time.perf_counter()  # just seen warming up
         while "Simulation kernel: warming up" in body():
-            latencies.append(get_s(url))
-            time.sleep(0.5)
-            assert len(latencies) < 600, "still warming up after 5 minutes"
+            last_warming = time.perf_counter()  # the kernel was still warming up at this moment
+            time.sleep(0.1)
+            assert last_warming - t0 < 300, "still warming up after 5 minutes"
+        gets.stop()
+        # the GETs answered before the page last said 'warming up' were answered during the warm-up
+        latencies = [dt for end, dt in gets.answered if end <= last_warming]
         wait_for(lambda: "Simulation kernel ready" in body(), 30, "the ready line")
         cold = warm_up_seconds(body())
         print(f"\n[warm-up] cold cache: {cold:.1f} s; {len(latencies)} page requests answered meanwhile, "
