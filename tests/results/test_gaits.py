@@ -8,6 +8,7 @@ the table, the README and this list agree.
 """
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from reflexcore.names import COORDS
@@ -105,8 +106,8 @@ def nudged_survivors():
             for name, p in ((n, load_preset(n)) for n in ("walk_fwd", "walk_fwd_robust", "walk_fwd_tunable"))}
 
 
-def _walk_at_both_steps(name: str) -> dict:
-    """summarize() of the preset's 30 s at 1 ms, after asserting it also walks 30 s at dt 0.5 ms."""
+def _thirty_s_at_both_steps(name: str) -> dict:
+    """summarize() of the preset's 30 s at 1 ms, after asserting it also lasts 30 s at dt 0.5 ms."""
     from reflexcore.evaluate import evaluate_batch
     p = load_preset(name)
     assert evaluate_batch(p.params[None], p, timestep=0.0005).t_sim[0] >= 30.0 - 1e-6, f"{name} falls at 0.5 ms"
@@ -116,7 +117,7 @@ def _walk_at_both_steps(name: str) -> dict:
 def test_walk_fwd_robust_walks_and_outlasts_walk_fwd_under_perturbations(nudged_survivors):
     """walk_fwd_robust walks 30 s, also at dt 0.5 ms, and more of 8 fixed 0.001-noise copies of it keep
     walking for 30 s than of walk_fwd (README, 'Gait presets')."""
-    s = _walk_at_both_steps("walk_fwd_robust")
+    s = _thirty_s_at_both_steps("walk_fwd_robust")
     assert not s["fell"] and s["gait"] == "walk" and 1.0 < s["velocity"] < 1.3
     assert nudged_survivors["walk_fwd_robust"] > nudged_survivors["walk_fwd"], nudged_survivors
 
@@ -125,7 +126,7 @@ def test_walk_fwd_tunable_keeps_walking_after_most_nudges(nudged_survivors):
     """walk_fwd_tunable (docs/results.md, 'Fragility') walks 30 s at 1.0-1.3 m/s, also at dt 0.5 ms, and of the
     gait test's 8 draws of 0.001 noise on all 71 parameters at least 6 keep walking 30 s (measured: 6),
     more than walk_fwd_robust's (4)."""
-    s = _walk_at_both_steps("walk_fwd_tunable")
+    s = _thirty_s_at_both_steps("walk_fwd_tunable")
     assert not s["fell"] and s["gait"] == "walk" and 1.0 < s["velocity"] < 1.3, s
     alive = nudged_survivors
     assert alive["walk_fwd_tunable"] >= 6 and alive["walk_fwd_tunable"] > alive["walk_fwd_robust"], alive
@@ -141,6 +142,27 @@ def test_the_run_runs_with_flight_and_the_papers_stride(thirty_seconds):
     assert s["flight"] > 0.15 and s["double_support"] < 0.005, s  # README: 23 %, none
     assert abs(s["phase_lr"] - 0.5) < 0.05, s["phase_lr"]
     assert 1.65 < s["stride_length"] < 1.95 and 0.54 < s["stride_duration"] < 0.64, s
+
+
+def test_run_robust_settles_where_run_is_a_tuned_trajectory():
+    """README ('Gait presets'): run_robust runs 30 s on the paper's physics at 2.9-3.0 m/s (run class), also
+    at dt 0.5 ms. Its twins 1e-4 rad/s apart along probes 0-2 all run 30 s, while each of run's first twins
+    falls before 30 s (measured 10-15 s); of the gait test's 8 draws of 0.001 parameter noise at least 6 run
+    on 30 s (measured 8; run 1)."""
+    from reflexcore import stability
+    from reflexcore.physics import PAPER
+    from reflexcore.simulator import BatchSimulator
+    from reflexcore.tunability import noise_survival
+    p, run = load_preset("run_robust"), load_preset("run")
+    assert p.physics == PAPER and p.objective == TABLE3["run"]
+    s = _thirty_s_at_both_steps("run_robust")
+    assert not s["fell"] and s["gait"] == "run" and 2.9 < s["velocity"] < 3.0, s
+    twins = {q.name: stability.twin_growth(BatchSimulator(6, nthread=2, physics=PAPER),
+                                           np.repeat(q.params[None], 3, axis=0), q.qpos_si(), q.qvel_si(), 30.0,
+                                           seed=np.arange(3)).survival for q in (p, run)}
+    assert np.all(twins["run_robust"] >= 30.0 - 1e-6) and np.all(twins["run"] < 30.0), twins
+    alive = {q.name: int(noise_survival(q, q.params, 0.001, [0]).sum()) for q in (p, run)}
+    assert alive["run_robust"] >= 6 and alive["run_robust"] > alive["run"], alive
 
 
 def test_the_paper_physics_walker_is_what_its_description_says():
