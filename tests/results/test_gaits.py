@@ -97,13 +97,17 @@ def test_preset_meets_its_row(name, thirty_seconds):
     assert s["gait"] == klass, f"{name}: gait class {s['gait']!r}, expected {klass!r}"
 
 
+def _nudged_survivors(*names: str) -> dict:
+    """How many of the gait test's 8 draws of 0.001 noise on all 71 parameters (RandomState(0), clipped)
+    keep each preset going 30 s (reflexcore.tunability.noise_survival, seed 0)."""
+    from reflexcore.tunability import noise_survival
+    return {n: int(noise_survival(p, p.params, 0.001, [0]).sum()) for n, p in ((n, load_preset(n)) for n in names)}
+
+
 @pytest.fixture(scope="module")
 def nudged_survivors():
-    """How many of the gait test's 8 draws of 0.001 noise on all 71 parameters (RandomState(0), clipped)
-    keep each forward walker walking 30 s (reflexcore.tunability.noise_survival, seed 0)."""
-    from reflexcore.tunability import noise_survival
-    return {name: int(noise_survival(p, p.params, 0.001, [0]).sum())
-            for name, p in ((n, load_preset(n)) for n in ("walk_fwd", "walk_fwd_robust", "walk_fwd_tunable"))}
+    """_nudged_survivors of the three forward walkers, computed once for their tests."""
+    return _nudged_survivors("walk_fwd", "walk_fwd_robust", "walk_fwd_tunable")
 
 
 def _thirty_s_at_both_steps(name: str) -> dict:
@@ -152,7 +156,6 @@ def test_run_robust_settles_where_run_is_a_tuned_trajectory():
     from reflexcore import stability
     from reflexcore.physics import PAPER
     from reflexcore.simulator import BatchSimulator
-    from reflexcore.tunability import noise_survival
     p, run = load_preset("run_robust"), load_preset("run")
     assert p.physics == PAPER and p.objective == TABLE3["run"]
     s = _thirty_s_at_both_steps("run_robust")
@@ -161,7 +164,7 @@ def test_run_robust_settles_where_run_is_a_tuned_trajectory():
                                            np.repeat(q.params[None], 3, axis=0), q.qpos_si(), q.qvel_si(), 30.0,
                                            seed=np.arange(3)).survival for q in (p, run)}
     assert np.all(twins["run_robust"] >= 30.0 - 1e-6) and np.all(twins["run"] < 30.0), twins
-    alive = {q.name: int(noise_survival(q, q.params, 0.001, [0]).sum()) for q in (p, run)}
+    alive = _nudged_survivors("run_robust", "run")
     assert alive["run_robust"] >= 6 and alive["run_robust"] > alive["run"], alive
 
 
