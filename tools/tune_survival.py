@@ -3,7 +3,8 @@
 Usage: python tools/tune_survival.py PRESET OUT.toml [--steps N] [--sigma S] [--pairs P] [--lr L]
        [--fine-pairs F] [--seed K] [--threads T] [--force]
 After every step the state goes to OUT.toml.ckpt.json (atomic JSON) and the current mean to OUT.toml;
-the same command continues from the checkpoint, bit for bit. Progress: one line per step.
+the same command continues from the checkpoint, bit for bit. Progress: one line per step. A start that
+was itself climbed keeps its climb's provenance as meta.search_tunable_1 (then _2, ...).
 """
 from __future__ import annotations
 
@@ -74,6 +75,9 @@ def main(argv=None) -> int:
             atomic_write(ckpt, json.dumps({"format": FORMAT, "settings": s.to_dict(), "start": start.params.tolist(),
                                            "mujoco": mujoco.__version__, "step": k, "x": x.tolist()}))
             meta = dict(start.meta)
+            if "search_tunable" in meta:  # a climb from a climbed preset keeps the earlier climb's provenance
+                meta[next(f"search_tunable_{i}" for i in range(1, 1000) if f"search_tunable_{i}" not in meta)] = \
+                    meta.pop("search_tunable")
             meta["search_tunable"] = {"command": command, "steps": k, "mujoco": mujoco.__version__, **s.to_dict()}
             save_preset(dataclasses.replace(start, params=x, meta=meta), out)
             print(f"step {k}/{a.steps}: draws walking {s.t_end:g} s {int(alive.sum())}/{alive.size}, "

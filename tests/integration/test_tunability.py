@@ -107,6 +107,12 @@ def test_tool_resumes_bit_for_bit_and_refuses_what_it_must(tmp_path):
     assert xa == xb
     out = load_preset(a)
     assert np.array_equal(out.params, np.array(xa)) and out.meta["search_tunable"]["steps"] == 2
+    # a climb from the climbed preset keeps the first climb's provenance beside its own
+    e = tmp_path / "e.toml"
+    assert _tool(str(a), str(e), "--steps", "1", *opts).returncode == 0
+    chained = load_preset(e).meta
+    assert chained["search_tunable_1"] == out.meta["search_tunable"] and chained["search_tunable"]["steps"] == 1
+    assert chained["search_tunable"]["command"].startswith(f"python tools/tune_survival.py {a} ")
     # other settings on the same checkpoint, an existing OUT without a checkpoint, a bad setting
     r = _tool(start, str(a), "--steps", "3", "--pairs", "4", "--t-end", "1", "--late-from", "0.5")
     assert r.returncode == 2 and "other settings" in r.stderr and "Traceback" not in r.stderr

@@ -139,7 +139,7 @@ def test_walk_fwd_tunable_keeps_walking_after_most_nudges(nudged_survivors):
 def test_the_run_runs_with_flight_and_the_papers_stride(thirty_seconds):
     """README ('Gait presets'): the run (its row is tested above, on the paper's physics) has flight
     phases and no double support, alternates its feet, and its strides are near the paper's Table 1
-    run (1.94 m in 0.57 s): measured 1.76 m in 0.58 s, 23 % flight."""
+    run (1.94 m in 0.57 s): measured 1.76 m in 0.58 s, 24 % flight."""
     from reflexcore.physics import PAPER
     assert load_preset("run").physics == PAPER
     s = thirty_seconds["run"]
@@ -148,24 +148,48 @@ def test_the_run_runs_with_flight_and_the_papers_stride(thirty_seconds):
     assert 1.65 < s["stride_length"] < 1.95 and 0.54 < s["stride_duration"] < 0.64, s
 
 
-def test_run_robust_settles_where_run_is_a_tuned_trajectory():
-    """README ('Gait presets'): run_robust runs 30 s on the paper's physics at 2.9-3.0 m/s (run class), also
-    at dt 0.5 ms. Its twins 1e-4 rad/s apart along probes 0-2 all run 30 s, while each of run's first twins
-    falls before 30 s (measured 10-15 s); of the gait test's 8 draws of 0.001 parameter noise at least 6 run
-    on 30 s (measured 8; run 1)."""
+@pytest.fixture(scope="module")
+def run_twins():
+    """stability.twin_growth of run and run_robust: 30 s twins 1e-4 rad/s apart along probes 0-2."""
     from reflexcore import stability
     from reflexcore.physics import PAPER
     from reflexcore.simulator import BatchSimulator
-    p, run = load_preset("run_robust"), load_preset("run")
+    return {q.name: stability.twin_growth(BatchSimulator(6, nthread=2, physics=PAPER),
+                                          np.repeat(q.params[None], 3, axis=0), q.qpos_si(), q.qvel_si(), 30.0,
+                                          seed=np.arange(3)) for q in map(load_preset, ("run", "run_robust"))}
+
+
+@pytest.fixture(scope="module")
+def run_nudged():
+    """_nudged_survivors of the two runs, computed once for their tests."""
+    return _nudged_survivors("run", "run_robust")
+
+
+def test_the_run_is_near_a_cycle_and_survives_most_nudges(run_twins, run_nudged):
+    """README ('Gait presets'): the Run row's preset also runs 30 s at dt 0.5 ms. Its twins along probes 0-2
+    last at least 28 s (measured 28.7, 30, 30 s; the staged search's run, before its climb: 10-15 s), and
+    grow a perturbation by less than the 30 s bound of docs/results.md ('Stability'), 0.7 e-folds per stride
+    for a run's 52 strides (measured 0.45, 0.56, 0.22). Of the gait test's 8 draws of 0.001 parameter noise
+    at least 5 run on 30 s (measured 5; before the climb: 1)."""
+    s = _thirty_s_at_both_steps("run")
+    assert not s["fell"] and s["gait"] == "run" and s["velocity"] >= 3.0, s
+    tw = run_twins["run"]
+    assert np.all(tw.survival >= 28.0) and np.all(tw.growth < 0.7), (tw.survival, tw.growth)
+    assert run_nudged["run"] >= 5, run_nudged
+
+
+def test_run_robust_is_the_most_robust_run(run_twins, run_nudged):
+    """README ('Gait presets'): run_robust runs 30 s on the paper's physics at 2.9-3.0 m/s (run class), also
+    at dt 0.5 ms, just below the row. Its twins 1e-4 rad/s apart along probes 0-2 all run 30 s, and of the
+    gait test's 8 draws of 0.001 parameter noise at least 6 run on 30 s (measured 8), at least as many as of
+    run's, which was climbed from it towards the row."""
+    from reflexcore.physics import PAPER
+    p = load_preset("run_robust")
     assert p.physics == PAPER and p.objective == TABLE3["run"]
     s = _thirty_s_at_both_steps("run_robust")
     assert not s["fell"] and s["gait"] == "run" and 2.9 < s["velocity"] < 3.0, s
-    twins = {q.name: stability.twin_growth(BatchSimulator(6, nthread=2, physics=PAPER),
-                                           np.repeat(q.params[None], 3, axis=0), q.qpos_si(), q.qvel_si(), 30.0,
-                                           seed=np.arange(3)).survival for q in (p, run)}
-    assert np.all(twins["run_robust"] >= 30.0 - 1e-6) and np.all(twins["run"] < 30.0), twins
-    alive = _nudged_survivors("run_robust", "run")
-    assert alive["run_robust"] >= 6 and alive["run_robust"] > alive["run"], alive
+    assert np.all(run_twins["run_robust"].survival >= 30.0 - 1e-6), run_twins["run_robust"].survival
+    assert run_nudged["run_robust"] >= 6 and run_nudged["run_robust"] >= run_nudged["run"], run_nudged
 
 
 def test_the_paper_physics_walker_is_what_its_description_says():
