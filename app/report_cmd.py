@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reflexcore import gait
+from reflexcore import gait, stability
 from reflexcore.names import MUSCLE_BASES, N_PER_LEG
 from reflexcore.pathway import KEY_OF_BASE
 from reflexcore.preset import list_presets, load_preset, objective_for
@@ -101,6 +101,25 @@ def figure(name: str, r, s: dict, out: Path) -> Path:
     return path
 
 
+PROBES = 3  # twin pairs per preset (probe seeds 0, 1, 2: the gait tests' and docs/results.md's)
+
+
+def twin_report(p, s: dict, t_end: float) -> dict:
+    """The gait row's stability of a preset with strides: its twins' fall times (s, t_end if they last),
+    their growth per stride (None where too few strides to estimate), stability.growth_bound for its
+    strides, and whether it settles: no fall, every growth below that bound and every twin lasting t_end."""
+    none = {"twins_fall_at": None, "growth_per_stride": None, "growth_bound": None, "twins_settle": False}
+    if not s["stride_duration"]:
+        return none
+    tw = stability.preset_twins(p, t_end, probes=PROBES)
+    growth = [None if g >= stability.NO_ESTIMATE else float(g) for g in tw.growth]
+    bound = stability.growth_bound(t_end, abs(s["stride_duration"]))
+    settle = (not s["fell"] and all(g is not None and g < bound for g in growth)
+              and bool(np.all(tw.survival >= t_end - 1e-6)))
+    return {"twins_fall_at": [float(x) for x in tw.survival], "growth_per_stride": growth, "growth_bound": bound,
+            "twins_settle": settle}
+
+
 def fmt(v, spec=".2f") -> str:
     return "-" if v is None else format(v, spec)
 
@@ -124,6 +143,7 @@ def run(args) -> int:
         s = summarize(r, obj)
         s["figure"] = str(figure(p.name, r, s, out))
         s["figure_note"] = no_cycle_reason(r)
+        s.update(twin_report(p, s, obj.t_max))
         rows.append((p.name, s))
     print("Table 1 (measured; paper's value in brackets)")
     print("| preset | fell | gait | velocity (m/s) | stride length (m) | stride duration (s) | J |")
@@ -139,6 +159,18 @@ def run(args) -> int:
         cells = [f"{fmt(s[f'R_{c}'])} ({fmt(s[f'shift_{c}'], '.0f')}%)" for c in ("hip", "knee", "ankle", "grf")]
         cells.append(fmt(s["knee_stance_peak"], "+.1f"))
         print(f"| {name} | {s['reference']} | " + " | ".join(cells) + " |")
+    print(f"\nStability: twins {stability.EPS:g} rad/s apart in their start velocities along probes 0-{PROBES - 1}, "
+          "over the same time; growth of their difference per stride (e-folds, from the right heel strikes) "
+          "against the bound at which round-off alone reaches order 1 in that time")
+    print("| preset | twins fall at (s) | growth per stride | bound | growth below the bound, twins last |")
+    print("|---|---|---|---|---|")
+    for name, s in rows:
+        if s["twins_fall_at"] is None:
+            print(f"| {name} | - | - | - | no: {'falls at %.2f s, ' % s['t_sim'] if s['fell'] else ''}no strides |")
+            continue
+        verdict = "yes" if s["twins_settle"] else ("no: falls itself at %.2f s" % s["t_sim"] if s["fell"] else "no")
+        print(f"| {name} | {', '.join(f'{x:.1f}' for x in s['twins_fall_at'])} | "
+              f"{', '.join(fmt(g) for g in s['growth_per_stride'])} | {fmt(s['growth_bound'])} | {verdict} |")
     notes = [(name, s["figure_note"]) for name, s in rows if s["figure_note"]]
     if notes:
         print("\nNo gait-cycle figure (its PNG says so):")

@@ -119,6 +119,22 @@ def twin_growth(sim, params, coords, velocities, t_end: float, *, eps: float = E
     return Twins(growth, np.minimum(sim.t_sim[:n], sim.t_sim[n:]), np.array([cycle_residual(x) for x in a]))
 
 
+def growth_bound(t_end: float, stride_duration: float) -> float:
+    """The 30 s bound (for t_end = 30): the growth per stride (e-folds) at which double-precision
+    round-off of the state (2.2e-16) reaches order 1 within t_end s of strides of stride_duration s.
+    A gait that grows faster cannot run t_end from its own start whatever its parameters."""
+    return math.log(1.0 / np.finfo(float).eps) * stride_duration / t_end
+
+
+def preset_twins(preset, t_end: float, *, probes: int = 3, nthread: int | None = None) -> Twins:
+    """twin_growth of a preset's parameters from its own start on its own physics, one twin pair along
+    each probe direction of seeds 0 .. probes-1 (the gait rows' stability report)."""
+    from .simulator import BatchSimulator
+    sim = BatchSimulator(2 * probes, nthread=nthread, physics=preset.physics)
+    return twin_growth(sim, np.repeat(np.asarray(preset.params, float)[None], probes, axis=0), preset.qpos_si(),
+                       preset.qvel_si(), t_end, seed=np.arange(probes))
+
+
 def perturbed_start(preset, dv):
     """The preset with its initial velocities + dv ((9,) in COORDS order; m/s and rad/s)."""
     vel = {c: preset.init_velocities[c] + (d if c in TRANSLATIONAL else math.degrees(d)) for c, d in zip(COORDS, dv)}

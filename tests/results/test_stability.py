@@ -134,3 +134,22 @@ def test_the_hop_cycles_grow_too_fast_to_last_30_s():
                                    p.qvel_si(), 10.0, seed=np.arange(3))
         assert np.all(tw.growth > 0.7), (name, tw.growth)
         assert np.all(tw.survival < 6.0), (name, tw.survival)
+
+
+def test_the_report_tells_a_settled_run_from_an_unstable_hop(tmp_path):
+    """`reflexgait report` (its Stability table and report.json, docs/results.md): run_robust's twins all
+    last 30 s with every growth below its strides' 30 s bound (0.70), so it settles; hop_fwd's growth
+    along each probe is above its bound (0.44), its twins fall before the preset itself does (6.23 s),
+    and it does not."""
+    import json
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "app", "report", "run_robust", "hop_fwd", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    rows = json.loads((tmp_path / "report.json").read_text())
+    run, hop = rows["run_robust"], rows["hop_fwd"]
+    assert run["twins_settle"] and max(run["growth_per_stride"]) < run["growth_bound"], run
+    assert min(hop["growth_per_stride"]) > hop["growth_bound"] and max(hop["twins_fall_at"]) < hop["t_sim"], hop
+    assert not hop["twins_settle"]
+    assert "| run_robust | 30.0, 30.0, 30.0 |" in r.stdout and r.stdout.count("| yes |") == 1, r.stdout

@@ -61,3 +61,12 @@ def test_growth_stops_at_the_cap_and_needs_enough_strides():
     short = np.array([1e-4, 2e-4, 4e-4, 0.5, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4])
     assert stability.growth_per_stride(a, a + np.outer(short, e)) == stability.NO_ESTIMATE
     assert stability.growth_per_stride(a[:3], a[:3]) == stability.NO_ESTIMATE
+
+
+def test_growth_bound_is_where_round_off_reaches_order_one():
+    """growth_bound: round-off (2**-52) grown by the bound per stride for t_end / stride_duration strides
+    is exactly 1; a run's 0.58 s strides over 30 s allow about 0.70 e-folds a stride, a hop's 0.37 s 0.44."""
+    for t_end, d in ((30.0, 0.58), (30.0, 0.37), (10.0, 1.03)):
+        g = stability.growth_bound(t_end, d)
+        assert math.isclose(2.0 ** -52 * math.exp(g * t_end / d), 1.0, rel_tol=1e-12)
+    assert round(stability.growth_bound(30.0, 0.58), 2) == 0.70 and round(stability.growth_bound(30.0, 0.37), 2) == 0.44
