@@ -99,6 +99,7 @@ class MessageGuard:
         self.refused = 0
         self._lock = threading.Lock()
         self._transfers: dict[str, dict] = {}  # transfer uuid -> client_id, uuid, size, received
+        self._sent: dict[str, Any] = {}  # widget uuid -> the last value a browser sent that passed its check
         self._installed = False
 
     # -- registration --
@@ -111,6 +112,13 @@ class MessageGuard:
             def fn(v, base=base, check=check):  # the named check first: its message names the field
                 return base(check(v))
         self.rules[handle._impl.uuid] = Rule(handle, fn)
+
+    def browser_value(self, handle) -> Any:
+        """The last checked value a browser sent for `handle` (its current value if none): what an
+        edit's callback applies, since the server may rewrite the widget (the clock moves the time
+        slider ten times a second) before viser's thread pool runs the callback."""
+        with self._lock:
+            return self._sent.get(handle._impl.uuid, handle.value)
 
     def allow_upload(self, handle) -> None:
         """Let browsers upload a file (at most max_upload_bytes) through this upload button."""
@@ -194,6 +202,8 @@ class MessageGuard:
         except InputError as e:
             self.refuse(client_id, str(e), rule)
             return None
+        with self._lock:
+            self._sent[message.uuid] = value
         return _messages.GuiUpdateMessage(message.uuid, {"value": value})
 
     def _scene_click(self, client_id: int, m):

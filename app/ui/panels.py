@@ -168,7 +168,7 @@ class Panels:
         def _(event: viser.GuiEvent) -> None:
             if event.client is None:  # our own programmatic update (sync), not a browser edit
                 return
-            if not self.app.handle_input(event.client, apply, handle.value):
+            if not self.app.handle_input(event.client, apply, self.app.guard.browser_value(handle)):
                 restore(handle, current())
 
     def _button(self, handle, action: Callable[[Any], Any], locked: bool = True) -> None:

@@ -3,6 +3,7 @@ real tuner server: viser-internal fields, unknown widgets, out-of-range values, 
 The server's state must not change and later edits must still work."""
 from __future__ import annotations
 
+import threading
 import time
 
 import msgspec
@@ -210,3 +211,33 @@ def test_scene_clicks_need_a_clickable_node_and_a_finite_ray(tuner, client):
     client.send(click_message(tubes.handle.name, [0, -3, 1], [0, 1, 0], k))
     wait_for(lambda: tubes.selected == 7, what="soleus_r picked")
     wait_for(lambda: "soleus_r" in app.panels.muscle_md.content, what="the page's muscle line")
+
+
+def test_an_edit_applies_the_value_sent_though_the_server_moved_the_widget_first(tuner, client):
+    """viser stores a browser's value, then runs the widget's callback on its thread pool; the clock
+    rewrites the time slider ten times a second in between. The seek must get the sent time."""
+    server, app = tuner
+    wait_for(lambda: app.final, 60, "the full run")
+    with app.lock:
+        app.playback.reset()
+    h = app.panels.time_slider
+    pool = server.gui._thread_executor
+    gate, running = threading.Event(), threading.Semaphore(0)
+
+    def occupy():
+        running.release()
+        gate.wait(30)
+    for _ in range(pool._max_workers):  # every worker busy: the edit's callback waits in the queue
+        pool.submit(occupy)
+    for _ in range(pool._max_workers):
+        assert running.acquire(timeout=20)
+    try:
+        client.send(raw_update(h._impl.uuid, {"value": 3.5}))
+        wait_for(lambda: h.value == 3.5, what="viser to store the sent value")
+        h.value = 0.0  # what the clock writes while playback still stands at 0 s
+    finally:
+        gate.set()
+    wait_for(lambda: app.playback.t == pytest.approx(3.5), what="the seek to the sent time")
+    wait_for(lambda: h.value == pytest.approx(3.5), what="the clock to show it")
+    with app.lock:
+        app.playback.reset()
