@@ -323,8 +323,8 @@ def test_robust_state_noise_starts_each_variant_from_perturbed_velocities(walk):
 def test_staged_search_passes_a_stage_at_its_first_new_best_and_records_its_speed_weight(tmp_path):
     """End to end on hop_fwd: its lengthening stage (--early-v-tgt, so sv = 0) is passed by generation 1's
     best (the criterion is tested on every new best, not every 5th generation), its record says the
-    speed weight it used (2, not 1), and the written preset keeps the paper's Hop Fwd objective and names
-    the MuJoCo build."""
+    speed weight it used (2, not 1), and the written preset keeps the paper's Hop Fwd objective, names
+    the MuJoCo build and keeps hop_fwd's own search as search_1."""
     import json
     out = tmp_path / "hop.toml"
     plan = SearchPlan(stages=[0.4], popsize=4, workers=1, sigma=0.001, early_v_tgt=1.2, speed_weight=2.0,
@@ -339,6 +339,7 @@ def test_staged_search_passes_a_stage_at_its_first_new_best_and_records_its_spee
     assert shipped.objective == load_preset("hop_fwd").objective
     assert [s["stage"] for s in shipped.meta["search"]["stages"]] == [0, 1]
     assert shipped.meta["search"]["mujoco"] == mujoco.__version__  # the build that made the trajectories
+    assert shipped.meta["search_1"] == load_preset("hop_fwd").meta["search"]  # the start's own search is kept
 
 
 def test_staged_search_provenance_counts_the_attempts_it_restarted(tmp_path):
