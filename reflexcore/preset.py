@@ -272,6 +272,15 @@ class Preset:
                 and self.objective == other.objective and self.meta == other.meta and self.physics == other.physics)
 
 
+def keep_earlier(meta: Mapping, key: str) -> dict:
+    """A copy of a preset's meta with its entry `key` (a search's provenance), if any, moved to key_1 (then
+    _2, ...): a search from a searched preset records the whole chain that made it, not only its own link."""
+    meta = dict(meta)
+    if key in meta:
+        meta[next(f"{key}_{i}" for i in range(1, 1000) if f"{key}_{i}" not in meta)] = meta.pop(key)
+    return meta
+
+
 def objective_for(preset: "Preset", t_max: float | None) -> Objective:
     """The preset's objective, with t_max replaced (s) when given: the one way a run shortens or
     lengthens a preset's objective (quick searches, stages, probes); validated like any objective."""

@@ -60,7 +60,7 @@ from .evaluate import TRACK_DT, evaluate_batch, first_window_after
 from .names import COORDS, KNEES
 from .objective import PENALTY, cost_terms
 from .optimize import OptimizeSettings, load_checkpoint, optimize
-from .preset import Preset, objective_for, save_preset
+from .preset import Preset, keep_earlier, objective_for, save_preset
 from .simulator import SCUFF_FROM, BatchSimulator, simulate
 
 
@@ -371,15 +371,6 @@ class SearchPlan:
         return self
 
 
-def earlier_searches(meta: dict) -> dict:
-    """A copy of a start preset's meta whose own staged search, if any, is kept as search_1 (then _2, ...),
-    so a search from a searched preset records the whole chain that made it."""
-    meta = dict(meta)
-    if "search" in meta:
-        meta[next(f"search_{i}" for i in range(1, 1000) if f"search_{i}" not in meta)] = meta.pop("search")
-    return meta
-
-
 def run_search(start: Preset, out: str | Path, a: SearchPlan, *, work: str | Path | None = None,
                command: str = "", log: Callable[[str], None] = lambda m: print(m, flush=True)) -> int:
     """Run (or continue) the staged search of plan `a` from `start`, writing the result preset to `out`
@@ -468,8 +459,7 @@ def run_search(start: Preset, out: str | Path, a: SearchPlan, *, work: str | Pat
             history = [{kk: vv for kk, vv in r.items() if kk != "params"} for r in done + [record]]
             dropped = abandoned_attempts(work, history)
             gens, wall = sum(r["generations"] for r in history), sum(r["wall_s"] for r in history)
-            meta = earlier_searches(start.meta)
-            meta = {**meta, "search": {
+            meta = {**keep_earlier(start.meta, "search"), "search": {
                 "command": command, "seed": a.seed, "mujoco": mujoco.__version__, "stages": history, "generations": int(gens),
                 "evaluations": int(sum(r["evaluations"] for r in history)), "wall_s": round(wall, 1),
                 "J_final_stage": best_j, "abandoned": dropped,

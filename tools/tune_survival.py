@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 
 from reflexcore.atomic import atomic_write
-from reflexcore.preset import PresetError, load_preset, save_preset
+from reflexcore.preset import PresetError, keep_earlier, load_preset, save_preset
 from reflexcore.tunability import AscentSettings, ascent_step
 
 FORMAT = "reflexgait-tune-survival-1"
@@ -74,10 +74,7 @@ def main(argv=None) -> int:
             k += 1
             atomic_write(ckpt, json.dumps({"format": FORMAT, "settings": s.to_dict(), "start": start.params.tolist(),
                                            "mujoco": mujoco.__version__, "step": k, "x": x.tolist()}))
-            meta = dict(start.meta)
-            if "search_tunable" in meta:  # a climb from a climbed preset keeps the earlier climb's provenance
-                meta[next(f"search_tunable_{i}" for i in range(1, 1000) if f"search_tunable_{i}" not in meta)] = \
-                    meta.pop("search_tunable")
+            meta = keep_earlier(start.meta, "search_tunable")  # a climbed start keeps its climb's provenance
             meta["search_tunable"] = {"command": command, "steps": k, "mujoco": mujoco.__version__, **s.to_dict()}
             save_preset(dataclasses.replace(start, params=x, meta=meta), out)
             print(f"step {k}/{a.steps}: draws walking {s.t_end:g} s {int(alive.sum())}/{alive.size}, "
