@@ -10,6 +10,7 @@ to its luckiest point.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -17,8 +18,9 @@ import numpy as np
 from . import pathway
 from .evaluate import evaluate_batch
 from .preset import Preset
-from .simulator import DEFAULT_TIMESTEP
+from .simulator import DEFAULT_TIMESTEP, BatchSimulator, default_threads
 from .stability import neighbour_fall_times
+from .summary import CURVES, summarize
 
 
 @dataclass(frozen=True)
@@ -28,7 +30,10 @@ class AscentSettings:
     v_target, v_tol (m/s) and speed_weight: a survivor whose late speed is off target by more than
     v_tol loses speed_weight x the excess from its score; seed: the noise of step k is RandomState(seed + k);
     fine_pairs: the last this many pairs run at half the default time step, so the climb cannot fit the
-    trajectories of one step size (a gait that only survives at 1 ms is not a gait)."""
+    trajectories of one step size (a gait that only survives at 1 ms is not a gait);
+    winter_weight, winter_curve: a survivor also scores winter_weight x (its R against Winter's curve of
+    that name, minus the mean R of the step's survivors), so among the draws that survive the climb leans
+    toward the human curve; 0 (the default) leaves the score as survival and speed alone."""
 
     sigma: float = 0.001
     pairs: int = 24
@@ -40,10 +45,13 @@ class AscentSettings:
     speed_weight: float = 2.0
     seed: int = 10000
     fine_pairs: int = 0
+    winter_weight: float = 0.0
+    winter_curve: str = "hip"
 
     def __post_init__(self) -> None:
         checks = {"sigma": (1e-6, 0.1), "pairs": (2, 512), "lr": (1e-3, 10.0), "t_end": (1.0, 3600.0),
-                  "v_tol": (0.0, 5.0), "speed_weight": (0.0, 100.0), "seed": (0, 2**31 - 1)}
+                  "v_tol": (0.0, 5.0), "speed_weight": (0.0, 100.0), "seed": (0, 2**31 - 1),
+                  "winter_weight": (0.0, 1000.0)}
         for name, (lo, hi) in checks.items():
             v = getattr(self, name)
             if not (lo <= v <= hi):
@@ -52,9 +60,15 @@ class AscentSettings:
             raise ValueError(f"fine_pairs = {self.fine_pairs} out of range [0, pairs = {self.pairs}]")
         if not 0.0 < self.late_from < self.t_end:
             raise ValueError(f"late_from = {self.late_from} out of range (0, t_end = {self.t_end:g}) s")
+        if self.winter_curve not in CURVES:
+            raise ValueError(f"winter_curve = {self.winter_curve!r} not one of {', '.join(CURVES)}")
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The settings; without the Winter term's fields while it is off, as climbs before it recorded."""
+        d = asdict(self)
+        if self.winter_weight == 0.0:
+            del d["winter_weight"], d["winter_curve"]
+        return d
 
 
 def survival_score(preset: Preset, X: np.ndarray, s: AscentSettings, nthread: int | None = None,
@@ -69,6 +83,17 @@ def survival_score(preset: Preset, X: np.ndarray, s: AscentSettings, nthread: in
     return ev.t_sim / s.t_end - s.speed_weight * penalty, alive, v
 
 
+def winter_r(preset: Preset, X: np.ndarray, s: AscentSettings, timestep: float = DEFAULT_TIMESTEP,
+             nthread: int | None = None) -> np.ndarray:
+    """R of each row of X (N, 71) against Winter's curve s.winter_curve over s.t_end seconds from the
+    preset's start (reflexcore.summary's measure; NaN where no whole cycle was analysed)."""
+    obj = dataclasses.replace(preset.objective, t_max=s.t_end)
+    sim = BatchSimulator(len(X), timestep=timestep, nthread=nthread or default_threads(), physics=preset.physics)
+    sim.reset(pathway.clip_vector(X), preset.qpos_si(), preset.qvel_si(), t_end=s.t_end)
+    sim.run()
+    return np.array([summarize(sim.rollout(i), obj)[f"R_{s.winter_curve}"] for i in range(len(X))], float)
+
+
 def antithetic_gradient(f: np.ndarray, eps: np.ndarray) -> np.ndarray:
     """Ascent direction of E[f(x + sigma eps)] from scores f (2P,) of x + sigma eps_i (first P) and
     x - sigma eps_i (last P), eps (P, n): the standardised scores' antithetic differences times eps,
@@ -80,7 +105,8 @@ def antithetic_gradient(f: np.ndarray, eps: np.ndarray) -> np.ndarray:
 
 def ascent_step(preset: Preset, x: np.ndarray, k: int, s: AscentSettings, nthread: int | None = None):
     """Step k (0-based) from x: the new mean and the step's (f, alive) of its 2 x pairs draws (x + sigma eps_i,
-    then x - sigma eps_i); the last fine_pairs pairs run at half the default time step."""
+    then x - sigma eps_i); the last fine_pairs pairs run at half the default time step. With the Winter
+    term on, f of a survivor includes it."""
     eps = np.random.RandomState(s.seed + k).randn(s.pairs, pathway.N_PARAMS)
     X = np.concatenate([x + s.sigma * eps, x - s.sigma * eps])
     fine = np.tile(np.arange(s.pairs) >= s.pairs - s.fine_pairs, 2)
@@ -88,6 +114,15 @@ def ascent_step(preset: Preset, x: np.ndarray, k: int, s: AscentSettings, nthrea
     for rows, dt in ((~fine, DEFAULT_TIMESTEP), (fine, DEFAULT_TIMESTEP / 2)):
         if rows.any():
             f[rows], alive[rows], _ = survival_score(preset, X[rows], s, nthread, timestep=dt)
+    if s.winter_weight > 0 and alive.any():
+        R = np.full(len(X), np.nan)
+        for rows, dt in ((~fine & alive, DEFAULT_TIMESTEP), (fine & alive, DEFAULT_TIMESTEP / 2)):
+            if rows.any():
+                R[rows] = winter_r(preset, X[rows], s, timestep=dt, nthread=nthread)
+        measured = alive & np.isfinite(R)
+        if measured.any():  # a survivor without a whole cycle counts as the step's lowest R
+            R = np.where(alive & ~measured, R[measured].min(), R)
+            f = np.where(alive, f + s.winter_weight * (R - R[alive].mean()), f)
     return pathway.clip_vector(x + s.lr * s.sigma * antithetic_gradient(f, eps)), f, alive
 
 

@@ -2,6 +2,7 @@
 tool's checkpoint, resume and refusals on short runs."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -122,3 +123,30 @@ def test_tool_resumes_bit_for_bit_and_refuses_what_it_must(tmp_path):
     assert r.returncode == 2 and "exists" in r.stderr and c.read_text() == "keep me"
     r = _tool(start, str(tmp_path / "d.toml"), "--sigma", "5", *opts)
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "sigma = 5.0 out of range" in r.stderr
+
+
+def test_the_winter_term_adds_each_survivors_r_about_the_survivors_mean():
+    """With winter_weight w, a survivor's score gains w x (its hip R against Winter minus the survivors'
+    mean R), R measured here by simulating each draw alone: survivors are reordered by R, the term sums
+    to zero over them, and with w = 0 the score and the recorded settings are as before the term."""
+    from reflexcore.simulator import simulate
+    from reflexcore.summary import summarize
+    walk = load_preset("walk_fwd_robust")
+    base = dict(pairs=2, t_end=4.0, late_from=1.0)
+    x0, f0, alive = ascent_step(walk, walk.params, 0, AscentSettings(**base), nthread=1)
+    s = AscentSettings(**base, winter_weight=50.0, winter_curve="hip")
+    x1, f1, alive1 = ascent_step(walk, walk.params, 0, s, nthread=1)
+    assert alive.all() and np.array_equal(alive, alive1)
+    eps = np.random.RandomState(s.seed).randn(2, pathway.N_PARAMS)
+    X = np.concatenate([walk.params + s.sigma * eps, walk.params - s.sigma * eps])
+    obj = dataclasses.replace(walk.objective, t_max=4.0)
+    R = np.array([summarize(simulate(pathway.clip_vector(x), walk.qpos_si(), walk.qvel_si(), 4.0,
+                                     physics=walk.physics), obj)["R_hip"] for x in X])
+    assert np.all(np.isfinite(R)) and np.ptp(R) > 1e-4
+    assert np.allclose(f1 - f0, 50.0 * (R - R.mean()), atol=1e-9)
+    assert not np.allclose(x1, x0)  # the term moves the step
+    assert "winter_weight" not in AscentSettings(**base).to_dict() and s.to_dict()["winter_curve"] == "hip"
+    with pytest.raises(ValueError, match=r"winter_curve = 'elbow' not one of hip, knee, ankle, grf"):
+        AscentSettings(winter_curve="elbow")
+    with pytest.raises(ValueError, match=r"winter_weight = -1.0 out of range \[0, 1000\]"):
+        AscentSettings(winter_weight=-1.0)
