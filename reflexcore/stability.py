@@ -152,12 +152,16 @@ def start_basin(preset, params, noise: float, *, n: int = 8, t_end: float = 10.0
                      for d in np.random.RandomState(seed).randn(n, len(COORDS)) * noise])
 
 
+def neighbours(params, sigma: float, n: int, seed: int) -> np.ndarray:
+    """(n, 71): the draws params + sigma x RandomState(seed).randn(n, 71) (parameter units), clipped to the bounds."""
+    return pathway.clip_vector(np.asarray(params, float) + sigma * np.random.RandomState(seed).randn(n, pathway.N_PARAMS))
+
+
 def neighbour_fall_times(preset, params, sigma: float, *, n: int, t_end: float, seed: int,
                          nthread: int | None = 1) -> np.ndarray:
-    """(n,) s, in draw order: when the neighbours params + sigma x RandomState(seed).randn(n, 71)
-    (parameter units, clipped to the bounds) fall from the preset's start (t_end if not)."""
-    P = pathway.clip_vector(np.asarray(params, float) + sigma * np.random.RandomState(seed).randn(n, pathway.N_PARAMS))
-    return evaluate_batch(P, preset, duration=float(t_end), nthread=nthread).t_sim
+    """(n,) s, in draw order: when the neighbours(params, sigma, n, seed) fall from the preset's start
+    (t_end if not)."""
+    return evaluate_batch(neighbours(params, sigma, n, seed), preset, duration=float(t_end), nthread=nthread).t_sim
 
 
 def parameter_neighbourhood(preset, params, sigma: float, *, n: int = 48, t_end: float = 30.0, seed: int = 1,

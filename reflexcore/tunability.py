@@ -83,15 +83,18 @@ def survival_score(preset: Preset, X: np.ndarray, s: AscentSettings, nthread: in
     return ev.t_sim / s.t_end - s.speed_weight * penalty, alive, v
 
 
-def winter_r(preset: Preset, X: np.ndarray, s: AscentSettings, timestep: float = DEFAULT_TIMESTEP,
+def winter_r(preset: Preset, X: np.ndarray, curve: str, t_end: float, *, timestep: float = DEFAULT_TIMESTEP,
              nthread: int | None = None) -> np.ndarray:
-    """R of each row of X (N, 71) against Winter's curve s.winter_curve over s.t_end seconds from the
-    preset's start (reflexcore.summary's measure; NaN where no whole cycle was analysed)."""
-    obj = dataclasses.replace(preset.objective, t_max=s.t_end)
+    """R of each row of X (N, 71) against Winter's curve (hip, knee, ankle or grf) over t_end seconds from
+    the preset's start (reflexcore.summary's measure; NaN where no whole cycle was analysed)."""
+    if curve not in CURVES:
+        raise ValueError(f"curve = {curve!r} not one of {', '.join(CURVES)}")
+    obj = dataclasses.replace(preset.objective, t_max=t_end)
     sim = BatchSimulator(len(X), timestep=timestep, nthread=nthread or default_threads(), physics=preset.physics)
-    sim.reset(pathway.clip_vector(X), preset.qpos_si(), preset.qvel_si(), t_end=s.t_end)
+    sim.reset(pathway.clip_vector(X), preset.qpos_si(), preset.qvel_si(), t_end=t_end)
     sim.run()
-    return np.array([summarize(sim.rollout(i), obj)[f"R_{s.winter_curve}"] for i in range(len(X))], float)
+    return np.array([summarize(sim.rollout(i), obj)[f"R_{curve}"] for i in range(len(X))], float)
+
 
 
 def antithetic_gradient(f: np.ndarray, eps: np.ndarray) -> np.ndarray:
@@ -118,7 +121,7 @@ def ascent_step(preset: Preset, x: np.ndarray, k: int, s: AscentSettings, nthrea
         R = np.full(len(X), np.nan)
         for rows, dt in ((~fine & alive, DEFAULT_TIMESTEP), (fine & alive, DEFAULT_TIMESTEP / 2)):
             if rows.any():
-                R[rows] = winter_r(preset, X[rows], s, timestep=dt, nthread=nthread)
+                R[rows] = winter_r(preset, X[rows], s.winter_curve, s.t_end, timestep=dt, nthread=nthread)
         measured = alive & np.isfinite(R)
         if measured.any():  # a survivor without a whole cycle counts as the step's lowest R
             R = np.where(alive & ~measured, R[measured].min(), R)

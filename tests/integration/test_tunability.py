@@ -150,3 +150,42 @@ def test_the_winter_term_adds_each_survivors_r_about_the_survivors_mean():
         AscentSettings(winter_curve="elbow")
     with pytest.raises(ValueError, match=r"winter_weight = -1.0 out of range \[0, 1000\]"):
         AscentSettings(winter_weight=-1.0)
+
+
+def _pick(*args):
+    return subprocess.run([sys.executable, str(ROOT / "tools" / "pick_neighbour.py"), *args], capture_output=True,
+                          text=True, cwd=ROOT, timeout=600)
+
+
+def test_pick_neighbour_writes_the_surviving_draw_nearest_winters_curve(tmp_path):
+    """tools/pick_neighbour.py: of 4 draws of 0.001 noise around walk_fwd_robust over 4 s, the file holds
+    the draw that, simulated here alone at 1, 0.5 and 0.25 ms, lasts 4 s at each and has the highest hip
+    R; its meta names it. A second call will not overwrite the file, and a bad field is refused."""
+    from reflexcore.simulator import simulate
+    from reflexcore.stability import neighbours
+    from reflexcore.summary import summarize
+    walk = load_preset("walk_fwd_robust")
+    out = tmp_path / "pick.toml"
+    args = ["walk_fwd_robust", str(out), "--seed", "3", "--draws", "4", "--t-end", "4", "--threads", "1"]
+    r = _pick(*args)
+    assert r.returncode == 0, r.stderr
+    X = neighbours(walk.params, 0.001, 4, 3)
+    obj = dataclasses.replace(walk.objective, t_max=4.0)
+    best, best_r = None, -np.inf
+    for i, x in enumerate(X):
+        runs = [simulate(x, walk.qpos_si(), walk.qvel_si(), 4.0, timestep=dt, physics=walk.physics)
+                for dt in (0.001, 0.0005, 0.00025)]
+        if all(not run.fell for run in runs):
+            R = summarize(runs[0], obj)["R_hip"]
+            if R > best_r:
+                best, best_r = i, R
+    assert best is not None
+    picked = load_preset(out)
+    assert np.array_equal(picked.params, X[best])
+    assert picked.meta["search_pick"]["draw"] == best and picked.meta["search_pick"]["R"] == pytest.approx(best_r)
+    before = out.read_bytes()
+    again = _pick(*args)
+    assert again.returncode == 2 and "exists; pass --force" in again.stderr and out.read_bytes() == before
+    bad = _pick("walk_fwd_robust", str(tmp_path / "b.toml"), "--curve", "elbow")
+    assert bad.returncode == 2 and "curve = 'elbow' not one of hip, knee, ankle, grf" in bad.stderr
+    assert "Traceback" not in bad.stderr and not (tmp_path / "b.toml").exists()
