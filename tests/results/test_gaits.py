@@ -206,12 +206,12 @@ def test_the_paper_physics_walker_is_what_its_description_says():
     assert legacy.fell and legacy.t_sim < s["t_sim"]
 
 
-def test_the_hunt_crossley_walker_walks_the_walk_fwd_row_on_the_papers_contact_and_activation():
+def test_the_hunt_crossley_walker_meets_the_walk_fwd_row_on_the_papers_contact_and_activation():
     """walk_fwd_hc (README, 'Gait presets'): found on Hunt-Crossley contact and Hyfydy's activation with the
     relaxed muscle start. It walks 30 s there in the Walk Fwd row's speed (1.20 +- 0.05 m/s over whole
-    strides; measured 1.168), also at dt 0.5 and 0.25 ms. Knee, ankle and GRF correlate with Winter at least
-    as the paper's did (.89/.79/.93; measured .925/.933/.948); its hip does not quite (measured .897 against
-    .90). With SCONE's start, and on MuJoCo's contact, its parameters fall within 2 s."""
+    strides; measured 1.185), also at dt 0.5 and 0.25 ms, and all four curves correlate with Winter at least
+    as the paper's did (.90/.89/.79/.93; measured .901/.919/.931/.944). With SCONE's start, and on MuJoCo's
+    contact, its parameters fall within 2 s."""
     from reflexcore.evaluate import evaluate_batch
     from reflexcore.physics import Physics
     p = load_preset("walk_fwd_hc")
@@ -219,8 +219,7 @@ def test_the_hunt_crossley_walker_walks_the_walk_fwd_row_on_the_papers_contact_a
     s = _thirty_s_at_both_steps("walk_fwd_hc")
     assert evaluate_batch(p.params[None], p, timestep=0.00025).t_sim[0] >= 30.0 - 1e-6, "falls at 0.25 ms"
     assert not s["fell"] and s["gait"] == "walk" and abs(s["velocity"] - 1.20) <= 0.05, s
-    assert s["R_knee"] >= 0.89 and s["R_ankle"] >= 0.79 and s["R_grf"] >= 0.93, s
-    assert 0.88 < s["R_hip"] < 0.90, s["R_hip"]  # the one row value not met: README says so
+    assert s["R_hip"] >= 0.90 and s["R_knee"] >= 0.89 and s["R_ankle"] >= 0.79 and s["R_grf"] >= 0.93, s
     for other in (Physics("hunt_crossley", "hyfydy", "controller"), Physics("mujoco", "hyfydy", "relaxed")):
         r = simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=other)
         assert r.fell and r.t_sim < 2.0, (other, r.t_sim)
