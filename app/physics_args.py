@@ -1,17 +1,41 @@
-"""--contact, --activation and --start: the physics a command runs on (reflexcore.physics)."""
+"""--contact, --activation, --start and --start-mix: the physics a command runs on (reflexcore.physics)."""
 from __future__ import annotations
 
 import dataclasses
 
-from reflexcore.physics import FIELDS, Physics
+import argparse
+
+from reflexcore.physics import FIELDS, MIX, Physics
+from reflexcore.preset import PresetError
+
+
+def _mix(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"{text!r} out of range [0, 1]")
+    return v
 
 
 def add_physics_options(p, default_text: str) -> None:
-    """Add --contact, --activation, --start to the argparse parser p; default_text goes into their help."""
+    """Add --contact, --activation, --start, --start-mix to the argparse parser p; default_text goes into their help."""
     for name, choices in FIELDS.items():
         p.add_argument(f"--{name}", choices=choices, default=None, help=f"{name} ({default_text})")
+    p.add_argument("--start-mix", type=_mix, default=None, dest=MIX,
+                   help="0-1: activations at 0.01 + MIX x (the controller start's - 0.01); implies --start controller")
 
 
 def physics_of(args, base: Physics) -> Physics:
-    """`base` with the --contact/--activation/--start given on the command line."""
-    return dataclasses.replace(base, **{k: getattr(args, k) for k in FIELDS if getattr(args, k, None) is not None})
+    """`base` with the --contact/--activation/--start/--start-mix given on the command line; a start
+    named without --start-mix is that start unblended. PresetError for --start relaxed with --start-mix."""
+    given = {k: getattr(args, k) for k in FIELDS if getattr(args, k, None) is not None}
+    mix = getattr(args, MIX, None)
+    if mix is not None:
+        if given.get("start", "controller") != "controller":
+            raise PresetError(f"--start-mix applies to the controller start, not --start {given['start']}")
+        given.update(start="controller", start_mix=mix)
+    elif "start" in given:
+        given["start_mix"] = 1.0
+    return dataclasses.replace(base, **given)

@@ -13,6 +13,7 @@ CONTACTS = ("hunt_crossley", "mujoco")
 ACTIVATIONS = ("hyfydy", "opensim")
 STARTS = ("controller", "relaxed")
 FIELDS = {"contact": CONTACTS, "activation": ACTIVATIONS, "start": STARTS}
+MIX = "start_mix"  # the one numeric field
 
 
 class PhysicsError(ValueError):
@@ -23,26 +24,40 @@ class PhysicsError(ValueError):
 class Physics:
     """contact: 'hunt_crossley' (reflexcore.contact) or 'mujoco' (MuJoCo's soft contact);
     activation: 'hyfydy' (da/dt = (u - a)(c1 u + c2)) or 'opensim' (tau scaled by 0.5 + 1.5 a);
-    start: 'controller' (SCONE: activations from the controller's first output) or 'relaxed' (all 0.01)."""
+    start: 'controller' (SCONE: activations from the controller's first output) or 'relaxed' (all 0.01);
+    start_mix (controller start only, 0-1): the activations start at 0.01 + start_mix x (the controller's
+    - 0.01), so a search can move a gait from the relaxed start (0) to SCONE's (1) in steps."""
 
     contact: str = "hunt_crossley"
     activation: str = "hyfydy"
     start: str = "controller"
+    start_mix: float = 1.0
 
     def __post_init__(self) -> None:
         for name, allowed in FIELDS.items():
             v = getattr(self, name)
             if not isinstance(v, str) or v not in allowed:
                 raise PhysicsError(f"physics.{name} = {v!r} unknown: one of {', '.join(allowed)}")
+        m = self.start_mix
+        if isinstance(m, bool) or not isinstance(m, (int, float)) or not 0.0 <= m <= 1.0:
+            raise PhysicsError(f"physics.{MIX} = {m!r} out of range [0, 1]")
+        if self.start != "controller" and m != 1.0:
+            raise PhysicsError(f"physics.{MIX} applies to the controller start only (start = {self.start!r})")
+        object.__setattr__(self, MIX, float(m))
 
-    def to_dict(self) -> dict[str, str]:
-        return asdict(self)
+    def to_dict(self) -> dict:
+        """The fields; start_mix only where it is not 1 (SCONE's start), as presets before it record."""
+        d = asdict(self)
+        if self.start_mix == 1.0:
+            del d[MIX]
+        return d
 
     @property
     def label(self) -> str:
         """Short human-readable name, e.g. 'paper (hunt_crossley, hyfydy, controller start)'."""
         kind = "paper" if self == PAPER else ("legacy" if self == LEGACY else "custom")
-        return f"{kind} ({self.contact}, {self.activation}, {self.start} start)"
+        mix = f" x {self.start_mix:g}" if self.start_mix != 1.0 else ""
+        return f"{kind} ({self.contact}, {self.activation}, {self.start} start{mix})"
 
 
 PAPER = Physics()                                  # what the paper ran; the default of a new search
@@ -53,7 +68,7 @@ def physics_from_table(table) -> Physics:
     """A Physics from a preset's [physics] table (a mapping of the three names); missing keys are PAPER's."""
     if not isinstance(table, dict):
         raise PhysicsError(f"physics must be a table with keys {', '.join(FIELDS)}")
-    unknown = sorted(set(table) - set(FIELDS))
+    unknown = sorted(set(table) - set(FIELDS) - {MIX})
     if unknown:
-        raise PhysicsError(f"physics.{unknown[0]} is not a field: allowed {', '.join(FIELDS)}")
-    return Physics(**{k: table[k] for k in FIELDS if k in table})
+        raise PhysicsError(f"physics.{unknown[0]} is not a field: allowed {', '.join([*FIELDS, MIX])}")
+    return Physics(**{k: table[k] for k in (*FIELDS, MIX) if k in table})

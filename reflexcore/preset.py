@@ -269,7 +269,19 @@ class Preset:
         return (self.name == other.name and self.description == other.description
                 and np.array_equal(self.params, other.params)
                 and self.init_positions == other.init_positions and self.init_velocities == other.init_velocities
-                and self.objective == other.objective and self.meta == other.meta and self.physics == other.physics)
+                and self.objective == other.objective and _same(self.meta, other.meta) and self.physics == other.physics)
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equality of meta values in which NaN equals NaN (TOML keeps a NaN, so a saved and reloaded preset
+    is the same preset); nesting is at most META_DEPTH_MAX deep."""
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    if isinstance(a, Mapping) and isinstance(b, Mapping):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return a == b
 
 
 def keep_earlier(meta: Mapping, key: str) -> dict:
@@ -374,7 +386,7 @@ def dumps_preset(preset: Preset) -> str:
     for k, v in preset.objective.to_dict().items():
         lines.append(f"{k} = {v}" if k == "sv" else f"{k} = {_f(v)}")
     lines += ["", "[physics]  # contact, activation dynamics and muscle start it was found on (reflexcore.physics)"]
-    lines += [f'{k} = "{v}"' for k, v in preset.physics.to_dict().items()]
+    lines += [f'{k} = "{v}"' if isinstance(v, str) else f"{k} = {_f(v)}" for k, v in preset.physics.to_dict().items()]
     for table, values in (("positions", preset.init_positions), ("velocities", preset.init_velocities)):
         lines += ["", f"[init.{table}]"] + [f"{c} = {_f(values[c])}" for c in COORDS]
     lines += ["", "[params]"]

@@ -241,7 +241,8 @@ class BatchSimulator:
 
         'relaxed': every muscle at the minimum activation 0.01. 'controller' (SCONE's
         initialize_activations_from_controller): fibres equilibrated at 0.05, the controller's output
-        from those fibres (delay lines filled with them) becomes the activations, fibres equilibrated again.
+        from those fibres (delay lines filled with them) becomes the activations (blended with 0.01 by
+        physics.start_mix), fibres equilibrated again.
         """
         lmt = np.ascontiguousarray(self.lmt)
         mp = self.mp
@@ -255,7 +256,7 @@ class BatchSimulator:
             for i in range(self.nsim):
                 kernel.excite(self.params[i], self.histL[i], self.histF[i], pathway.C_INDEX, kl, kf, tgt, src,
                               self.dsteps, self.D, 0, self.u[i])
-            self.act[:] = np.clip(self.u, A_MIN, 1.0)
+            self.act[:] = A_MIN + self.physics.start_mix * (np.clip(self.u, A_MIN, 1.0) - A_MIN)
             self.u[:] = 0.0
         else:
             self.act[:] = A_MIN

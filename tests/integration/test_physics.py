@@ -54,6 +54,34 @@ def test_bad_physics_in_a_preset_names_the_field(table, field, tmp_path):
 def test_physics_object_validates():
     with pytest.raises(PhysicsError, match="physics.contact"):
         Physics(contact="soft")
+    with pytest.raises(PhysicsError, match=r"physics.start_mix = 1.5 out of range \[0, 1\]"):
+        Physics(start_mix=1.5)
+    with pytest.raises(PhysicsError, match="physics.start_mix applies to the controller start only"):
+        Physics(start="relaxed", start_mix=0.5)
+
+
+def test_a_mixed_start_round_trips_and_presets_without_it_read_as_before():
+    """start_mix is written only where it is not 1 (SCONE's start), so earlier files stay as they are."""
+    mixed = Physics(start_mix=0.25)
+    p = dataclasses.replace(load_preset("walk_fwd"), physics=mixed)
+    text = dumps_preset(p)
+    assert "start_mix = 0.25" in text and loads_preset(text).physics == mixed
+    assert "start_mix" not in dumps_preset(dataclasses.replace(p, physics=PAPER)) and "start_mix" not in PAPER.to_dict()
+    assert mixed.label == "custom (hunt_crossley, hyfydy, controller start x 0.25)"
+    with pytest.raises(PresetError, match=r"physics.start_mix = 2 out of range \[0, 1\]"):
+        loads_preset(preset_text('[physics]\nstart_mix = 2\n'))
+
+
+def test_start_mix_on_the_command_line(tmp_path):
+    """--start-mix implies the controller start; out of [0, 1], or with --start relaxed, it is refused (exit 2,
+    one line); --start controller alone is SCONE's start unblended."""
+    cmd = [sys.executable, "-m", "app", "simulate", "walk_fwd", "--duration", "0.2", "--json"]
+    a = json.loads(subprocess.run(cmd + ["--start-mix", "0.5"], capture_output=True, text=True, check=True).stdout)
+    assert a["physics"] == {**LEGACY.to_dict(), "start": "controller", "start_mix": 0.5}
+    for bad, msg in ((["--start-mix", "1.2"], "--start-mix: '1.2' out of range [0, 1]"),
+                     (["--start-mix", "0.5", "--start", "relaxed"], "--start-mix applies to the controller start")):
+        r = subprocess.run(cmd + bad, capture_output=True, text=True)
+        assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
 def test_simulate_reports_and_overrides_the_physics():

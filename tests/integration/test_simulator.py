@@ -156,6 +156,27 @@ def test_controller_start_sets_activations_from_the_first_output(preset):
     assert np.all(relaxed.act[0] == 0.01)
 
 
+
+def test_a_mixed_start_blends_the_relaxed_and_the_controller_activations(preset):
+    """start_mix m: a(0) = 0.01 + m (clip(c) - 0.01) with the offsets c as the controller's output (all
+    gains zero), so m = 0 is the relaxed start's 0.01 and m = 1 SCONE's; the fibres follow their activations."""
+    from reflexcore.physics import Physics
+    rng = np.random.default_rng(6)
+    p = np.zeros(pathway.N_PARAMS)
+    c = rng.uniform(-0.3, 0.9, size=len(pathway.C_INDEX))
+    p[pathway.C_INDEX] = c
+    full = np.clip(np.concatenate([c, c]), 0.01, 1.0)
+    L = {}
+    for m in (0.0, 0.35, 1.0):
+        sim = BatchSimulator(1, nthread=1, physics=Physics(start_mix=m))
+        sim.reset(p, preset.qpos_si(), preset.qvel_si(), t_end=0.1, record_dt=None)
+        assert np.allclose(sim.act[0], 0.01 + m * (full - 0.01), atol=1e-12), m
+        L[m] = sim.L[0].copy()
+    relaxed = BatchSimulator(1, nthread=1, physics=Physics(start="relaxed"))
+    relaxed.reset(p, preset.qpos_si(), preset.qvel_si(), t_end=0.1, record_dt=None)
+    assert np.allclose(relaxed.L[0], L[0.0], atol=1e-12) and not np.allclose(L[0.35], L[1.0])
+
+
 def test_controller_start_converges_with_the_step():
     """The first 0.1 s from SCONE's start (walk_fwd, paper's physics) at 1 ms against 0.25 ms: no impulsive start."""
     from reflexcore.names import TRANSLATIONAL

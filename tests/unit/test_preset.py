@@ -136,3 +136,14 @@ def test_preset_object_validation(walk):
     p = Preset("x", "", walk.params, walk.init_positions, walk.init_velocities, walk.objective)
     assert list(p.init_positions) == list(COORDS) and p.meta == {}
     assert math.isclose(p.qpos_si()[4], math.radians(walk.init_positions["knee_angle_r"]))
+
+
+def test_a_nan_in_meta_survives_a_save_and_load_as_the_same_preset():
+    """TOML keeps nan; a reloaded preset with nan in its meta (at any depth) equals the one saved, and a
+    changed meta value still makes it another preset."""
+    import dataclasses
+    from reflexcore.preset import dumps_preset, load_preset, loads_preset
+    p = dataclasses.replace(load_preset("initial_mean"), meta={"a": float("nan"), "b": [1, float("nan"), {"c": float("nan")}]})
+    q = loads_preset(dumps_preset(p))
+    assert q == p and q.meta["b"][2]["c"] != q.meta["b"][2]["c"]
+    assert dataclasses.replace(q, meta={**q.meta, "a": 1.0}) != p
