@@ -31,6 +31,9 @@ class AscentSettings:
     v_tol loses speed_weight x the excess from its score; seed: the noise of step k is RandomState(seed + k);
     fine_pairs: the last this many pairs run at half the default time step, so the climb cannot fit the
     trajectories of one step size (a gait that only survives at 1 ms is not a gait);
+    both_steps: every draw runs at the default step and at half of it and scores the worse of the two
+    (alive only if it survives both), so the climb looks for a gait of the physics, not of one step
+    (fine_pairs must then be 0);
     winter_weight, winter_curve: a survivor also scores winter_weight x (its R against Winter's curve of
     that name, minus the mean R of the step's survivors), so among the draws that survive the climb leans
     toward the human curve; 0 (the default) leaves the score as survival and speed alone."""
@@ -45,6 +48,7 @@ class AscentSettings:
     speed_weight: float = 2.0
     seed: int = 10000
     fine_pairs: int = 0
+    both_steps: bool = False
     winter_weight: float = 0.0
     winter_curve: str = "hip"
 
@@ -60,14 +64,18 @@ class AscentSettings:
             raise ValueError(f"fine_pairs = {self.fine_pairs} out of range [0, pairs = {self.pairs}]")
         if not 0.0 < self.late_from < self.t_end:
             raise ValueError(f"late_from = {self.late_from} out of range (0, t_end = {self.t_end:g}) s")
+        if self.both_steps and self.fine_pairs:
+            raise ValueError(f"fine_pairs = {self.fine_pairs} must be 0 with both_steps (every draw runs at both steps)")
         if self.winter_curve not in CURVES:
             raise ValueError(f"winter_curve = {self.winter_curve!r} not one of {', '.join(CURVES)}")
 
     def to_dict(self) -> dict:
-        """The settings; without the Winter term's fields while it is off, as climbs before it recorded."""
+        """The settings; without the Winter term's and both_steps' fields while they are off, as climbs before them recorded."""
         d = asdict(self)
         if self.winter_weight == 0.0:
             del d["winter_weight"], d["winter_curve"]
+        if not self.both_steps:
+            del d["both_steps"]
         return d
 
 
@@ -108,8 +116,8 @@ def antithetic_gradient(f: np.ndarray, eps: np.ndarray) -> np.ndarray:
 
 def ascent_step(preset: Preset, x: np.ndarray, k: int, s: AscentSettings, nthread: int | None = None):
     """Step k (0-based) from x: the new mean and the step's (f, alive) of its 2 x pairs draws (x + sigma eps_i,
-    then x - sigma eps_i); the last fine_pairs pairs run at half the default time step. With the Winter
-    term on, f of a survivor includes it."""
+    then x - sigma eps_i); the last fine_pairs pairs run at half the default time step (with both_steps
+    every draw runs at both and keeps the worse). With the Winter term on, f of a survivor includes it."""
     eps = np.random.RandomState(s.seed + k).randn(s.pairs, pathway.N_PARAMS)
     X = np.concatenate([x + s.sigma * eps, x - s.sigma * eps])
     fine = np.tile(np.arange(s.pairs) >= s.pairs - s.fine_pairs, 2)
@@ -117,6 +125,9 @@ def ascent_step(preset: Preset, x: np.ndarray, k: int, s: AscentSettings, nthrea
     for rows, dt in ((~fine, DEFAULT_TIMESTEP), (fine, DEFAULT_TIMESTEP / 2)):
         if rows.any():
             f[rows], alive[rows], _ = survival_score(preset, X[rows], s, nthread, timestep=dt)
+    if s.both_steps:
+        f2, alive2, _ = survival_score(preset, X, s, nthread, timestep=DEFAULT_TIMESTEP / 2)
+        f, alive = np.minimum(f, f2), alive & alive2
     if s.winter_weight > 0 and alive.any():
         R = np.full(len(X), np.nan)
         for rows, dt in ((~fine & alive, DEFAULT_TIMESTEP), (fine & alive, DEFAULT_TIMESTEP / 2)):

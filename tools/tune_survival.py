@@ -1,7 +1,7 @@
 """Raise a gait's survival under small parameter noise (reflexcore.tunability: antithetic ES on the mean).
 
 Usage: python tools/tune_survival.py PRESET OUT.toml [--steps N] [--sigma S] [--pairs P] [--lr L]
-       [--fine-pairs F] [--seed K] [--winter-weight W --winter-curve hip] [--threads T] [--force]
+       [--fine-pairs F | --both-steps] [--seed K] [--winter-weight W --winter-curve hip] [--threads T] [--force]
 After every step the state goes to OUT.toml.ckpt.json (atomic JSON) and the current mean to OUT.toml;
 the same command continues from the checkpoint, bit for bit. Progress: one line per step. A start that
 was itself climbed keeps its climb's provenance as meta.search_tunable_1 (then _2, ...).
@@ -38,7 +38,10 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=60, help="total steps (a resume runs up to this many)")
     d = AscentSettings()
     for f in dataclasses.fields(AscentSettings):
-        ap.add_argument("--" + f.name.replace("_", "-"), type=type(getattr(d, f.name)), default=getattr(d, f.name))
+        if isinstance(getattr(d, f.name), bool):
+            ap.add_argument("--" + f.name.replace("_", "-"), action="store_true")
+        else:
+            ap.add_argument("--" + f.name.replace("_", "-"), type=type(getattr(d, f.name)), default=getattr(d, f.name))
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--force", action="store_true", help="replace OUT without a checkpoint of this run")
     a = ap.parse_args(argv)

@@ -189,3 +189,20 @@ def test_pick_neighbour_writes_the_surviving_draw_nearest_winters_curve(tmp_path
     bad = _pick("walk_fwd_robust", str(tmp_path / "b.toml"), "--curve", "elbow")
     assert bad.returncode == 2 and "curve = 'elbow' not one of hip, knee, ankle, grf" in bad.stderr
     assert "Traceback" not in bad.stderr and not (tmp_path / "b.toml").exists()
+
+
+def test_both_steps_scores_each_draw_by_its_worse_step():
+    """With both_steps every draw runs at 1 and 0.5 ms: its score is the lower of the two survival scores and
+    it counts as alive only if it survives both; fine_pairs cannot be combined with it."""
+    mean = load_preset("initial_mean")
+    s = AscentSettings(pairs=2, t_end=1.5, late_from=0.5, both_steps=True)
+    _, f, alive = ascent_step(mean, mean.params, 0, s, nthread=1)
+    eps = np.random.RandomState(s.seed).randn(2, pathway.N_PARAMS)
+    X = np.concatenate([mean.params + s.sigma * eps, mean.params - s.sigma * eps])
+    coarse, a1, _ = survival_score(mean, X, s, nthread=1, timestep=0.001)
+    fine, a2, _ = survival_score(mean, X, s, nthread=1, timestep=0.0005)
+    assert not np.array_equal(coarse, fine)  # the two steps differ here, so the min is a real choice
+    assert np.array_equal(f, np.minimum(coarse, fine)) and np.array_equal(alive, a1 & a2)
+    assert s.to_dict()["both_steps"] is True and "both_steps" not in AscentSettings().to_dict()
+    with pytest.raises(ValueError, match="fine_pairs = 1 must be 0 with both_steps"):
+        AscentSettings(pairs=2, fine_pairs=1, both_steps=True)
