@@ -104,7 +104,6 @@ def winter_r(preset: Preset, X: np.ndarray, curve: str, t_end: float, *, timeste
     return np.array([summarize(sim.rollout(i), obj)[f"R_{curve}"] for i in range(len(X))], float)
 
 
-
 def antithetic_gradient(f: np.ndarray, eps: np.ndarray) -> np.ndarray:
     """Ascent direction of E[f(x + sigma eps)] from scores f (2P,) of x + sigma eps_i (first P) and
     x - sigma eps_i (last P), eps (P, n): the standardised scores' antithetic differences times eps,
