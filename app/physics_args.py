@@ -1,9 +1,8 @@
 """--contact, --activation, --start and --start-mix: the physics a command runs on (reflexcore.physics)."""
 from __future__ import annotations
 
-import dataclasses
-
 import argparse
+import dataclasses
 
 from reflexcore.physics import FIELDS, MIX, Physics
 from reflexcore.preset import PresetError

@@ -14,6 +14,7 @@ ACTIVATIONS = ("hyfydy", "opensim")
 STARTS = ("controller", "relaxed")
 FIELDS = {"contact": CONTACTS, "activation": ACTIVATIONS, "start": STARTS}
 MIX = "start_mix"  # the one numeric field
+KEYS = (*FIELDS, MIX)  # every key of a [physics] table
 
 
 class PhysicsError(ValueError):
@@ -68,7 +69,7 @@ def physics_from_table(table) -> Physics:
     """A Physics from a preset's [physics] table (a mapping of the three names); missing keys are PAPER's."""
     if not isinstance(table, dict):
         raise PhysicsError(f"physics must be a table with keys {', '.join(FIELDS)}")
-    unknown = sorted(set(table) - set(FIELDS) - {MIX})
+    unknown = sorted(set(table) - set(KEYS))
     if unknown:
-        raise PhysicsError(f"physics.{unknown[0]} is not a field: allowed {', '.join([*FIELDS, MIX])}")
-    return Physics(**{k: table[k] for k in (*FIELDS, MIX) if k in table})
+        raise PhysicsError(f"physics.{unknown[0]} is not a field: allowed {', '.join(KEYS)}")
+    return Physics(**{k: table[k] for k in KEYS if k in table})

@@ -12,8 +12,7 @@ import shlex
 import sys
 
 from app.physics_args import add_physics_options, physics_of
-from reflexcore.physics import FIELDS as PHYSICS_FIELDS
-from reflexcore.physics import MIX as PHYSICS_MIX
+from reflexcore.physics import KEYS as PHYSICS_KEYS
 from reflexcore.physics import PAPER
 from reflexcore.preset import PresetError, load_preset
 from reflexcore.search import SearchPlan, run_search
@@ -97,7 +96,7 @@ def main(argv=None) -> int:
         stages = [float(x) for x in a.stages.split(",")]
     except (PresetError, ValueError) as e:
         ap.error(str(e))
-    fields = {k: v for k, v in vars(a).items() if k not in ("preset", "out", "workdir", "stages", *PHYSICS_FIELDS, PHYSICS_MIX)}
+    fields = {k: v for k, v in vars(a).items() if k not in ("preset", "out", "workdir", "stages", *PHYSICS_KEYS)}
     plan = SearchPlan(stages=stages, **fields)
     try:
         plan.validate(start)
