@@ -38,6 +38,11 @@ makes a peak knee angle <= L after the first third part of their criterion: a wa
 knee backwards in stance (the paper's "straight knee", here up to +30 deg) is pushed towards stance
 knee flexion, as in the paper's Walk Fwd 2.
 
+timestep sets the simulations' step (s, default 1 ms). both_steps also simulates every candidate at
+half of it and scores the worse run (finer_step), and a stage passes only if it passes at both: on
+Hunt-Crossley contact a search at one step can find a trajectory of that step rather than a gait (a
+backward walker that walked 30 s at 1 ms fell at 3.1 s at 0.5 ms). It costs 3x a one-step search.
+
 Options are SearchPlan's fields (the command line tools/staged_search.py spells them --field-name);
 run_search runs a plan. Experiment outcomes are in docs/search-log.md.
 """
@@ -61,32 +66,56 @@ from .names import COORDS, KNEES
 from .objective import PENALTY, cost_terms
 from .optimize import OptimizeSettings, load_checkpoint, optimize
 from .preset import Preset, keep_earlier, objective_for, save_preset
-from .simulator import SCUFF_FROM, BatchSimulator, simulate
+from .simulator import DEFAULT_TIMESTEP, SCUFF_FROM, BatchSimulator, simulate
 
 
 def good_enough(preset, params, t_max: float, fraction: float, stride: bool = False,
-                knee_limit: float | None = None) -> tuple[bool, float, float, float]:
+                knee_limit: float | None = None,
+                timestep: float = DEFAULT_TIMESTEP) -> tuple[bool, float, float, float]:
     """(passes, t_sim, velocity, J) of params under the stage objective: survives t_max at speed
     (>= fraction of the target speed for sv = 0, >= fraction m/s in the right direction for sv = +-1).
     The speed is d / t_max, or with `stride` gait.analyze's mean velocity over whole strides (what
     `reflexgait simulate` reports and the gait rows test). With knee_limit (deg) the peak knee angle
-    of either leg after the first third of t_max must also be <= knee_limit."""
+    of either leg after the first third of t_max must also be <= knee_limit. timestep: of the simulation (s)."""
     obj = preset.objective
     if stride:  # one recorded run gives both the outcome and the strides
-        r = simulate(params, preset.qpos_si(), preset.qvel_si(), t_max, physics=preset.physics)
+        r = simulate(params, preset.qpos_si(), preset.qvel_si(), t_max, physics=preset.physics, timestep=timestep)
         t_sim, j = float(r.t_sim), float(cost_terms(r.distance, r.t_sim, r.effort, obj)[0])
         v = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell).mean_velocity
         v = v if np.isfinite(v) else 0.0
         late = r.coords[r.time >= t_max / 3][:, list(KNEES)]
         knee = np.degrees(late.max()) if late.size else np.inf
     else:
-        ev = evaluate_batch(params[None, :], preset, nthread=1)
+        ev = evaluate_batch(params[None, :], preset, nthread=1, timestep=timestep)
         t_sim, v, j = float(ev.t_sim[0]), float(ev.distance[0]) / t_max, float(ev.cost[0])
         late = ev.knee_track[0, first_window_after(t_max / 3):]
         knee = np.degrees(np.nanmax(late)) if np.isfinite(late).any() else np.inf
     sign, need = (np.sign(obj.v_tgt), fraction * abs(obj.v_tgt)) if obj.sv == 0 else (obj.sv, fraction)
     knee_ok = knee_limit is None or knee <= knee_limit
     return bool(t_sim >= t_max - 1e-6 and sign * v >= need and knee_ok), t_sim, v, j
+
+
+def search_steps(timestep: float, both_steps: bool) -> tuple[float, ...]:
+    """The time steps (s) a search simulates every candidate at: its own, and with both_steps half of it too."""
+    return (timestep, timestep / 2) if both_steps else (timestep,)
+
+
+def good_enough_at(steps, preset, params, t_max: float, fraction: float, stride: bool = False,
+                   knee_limit: float | None = None) -> tuple[bool, float, float, float]:
+    """good_enough at every time step of `steps` (s): passes only if it passes at each; the outcome
+    reported is the first failing step's (the first step's if all pass), so a log line shows what failed."""
+    results = [good_enough(preset, params, t_max, fraction, stride, knee_limit, timestep=dt) for dt in steps]
+    return next((r for r in results if not r[0]), results[0])
+
+
+def finer_step(preset, base_score, timestep: float, nthread: int, late_from: float | None = None):
+    """A score(P, ev): the worse (larger) of base_score at the search's step (ev) and at half of it
+    (timestep / 2, s), so a walker that survives only as a trajectory of one step size ranks as its
+    worse run: on Hunt-Crossley contact a 1 ms and a 0.5 ms run of one gait can part within 0.4 s."""
+    def score(P, ev):
+        fine = evaluate_batch(P, preset, nthread=nthread, timestep=timestep / 2, late_from=late_from)
+        return np.maximum(np.asarray(base_score(P, ev), float), np.asarray(base_score(P, fine), float))
+    return score
 
 
 STEADY_WINDOW = 1.0  # s: length of the windows of steady_speed_error
@@ -172,7 +201,8 @@ def speed_shaped(obj, weight: float, late_from: float | None = None, steady_from
 
 
 def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, aggregate: str = "mean",
-           state_noise: float = 0.0, late_from: float | None = None, per_candidate: bool = False):
+           state_noise: float = 0.0, late_from: float | None = None, per_candidate: bool = False,
+           timestep: float = DEFAULT_TIMESTEP):
     """A score(P, ev) combining (mean, or max = worst) base_score over the candidate and n fixed perturbations of it,
     P + noise * E_j clipped to the bounds (E_j standard normal, drawn once from `seed`), so a
     knife-edge gait that falls after a 0.001 change of one gain ranks below a robust one. With
@@ -181,7 +211,8 @@ def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, ag
     late_from: measure the variants' late COM travel too (for a base_score that uses it).
     per_candidate: every candidate gets its own n draws (from its parameter values, as
     stability.probe_seeds: deterministic, so a resumed search scores the same), so a search cannot
-    fit a few fixed directions; its mean over n draws then estimates survival under that noise."""
+    fit a few fixed directions; its mean over n draws then estimates survival under that noise.
+    timestep: of the variants' simulations (s)."""
     rng = np.random.RandomState(seed)
     E = rng.randn(n, pathway.N_PARAMS)
     D = rng.randn(n, len(COORDS)) * state_noise
@@ -191,7 +222,8 @@ def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, ag
         scores = [base_score(P, ev)]
         for e, vp in zip(E, variants):
             Pj = pathway.clip_vector(P + noise * e)
-            scores.append(base_score(Pj, evaluate_batch(Pj, vp, nthread=nthread, late_from=late_from)))
+            scores.append(base_score(Pj, evaluate_batch(Pj, vp, nthread=nthread, late_from=late_from,
+                                                        timestep=timestep)))
         return scores
 
     def drawn(P, ev):
@@ -203,7 +235,7 @@ def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, ag
             Pj = pathway.clip_vector(P + noise * Z[:, :pathway.N_PARAMS])
             V = preset.qvel_si()[None, :] + state_noise * Z[:, pathway.N_PARAMS:]
             scores.append(base_score(Pj, evaluate_batch(Pj, preset, nthread=nthread, late_from=late_from,
-                                                        velocities=V)))
+                                                        velocities=V, timestep=timestep)))
         return scores
 
     def score(P, ev):
@@ -213,7 +245,7 @@ def robust(preset, base_score, n: int, noise: float, seed: int, nthread: int, ag
 
 
 def stability_shaped(preset, base_score, weight: float, nthread: int, horizon: float | None = None,
-                     periodicity_weight: float = 0.0, probes: int = 1):
+                     periodicity_weight: float = 0.0, probes: int = 1, timestep: float = DEFAULT_TIMESTEP):
     """A score(P, ev): base_score + weight x the stride-to-stride growth of a tiny perturbation
     (reflexcore.stability: log|Floquet multiplier|, clipped to [-1, NO_ESTIMATE]), so that among
     candidates that survive equally long, the one nearer a stable limit cycle ranks first. A chaotic
@@ -226,14 +258,15 @@ def stability_shaped(preset, base_score, weight: float, nthread: int, horizon: f
     weight x the first twin's cycle_residual (capped at NO_RESIDUAL; the lost time again counts as
     NO_RESIDUAL): a drift both twins share. With probes > 1 each candidate is probed along that many
     directions and the worst (largest growth, earliest fall, largest residual) counts: one direction
-    can miss the dominant multiplier (hop_fwd 0.47 and 0.59 along two, 1.05 along a third)."""
+    can miss the dominant multiplier (hop_fwd 0.47 and 0.59 along two, 1.05 along a third).
+    timestep: of the twins (s)."""
     sims = {}
     h = float(horizon or preset.objective.t_max)
 
     def score(P, ev):
         n = P.shape[0]
         if n not in sims:
-            sims[n] = BatchSimulator(2 * n, nthread=nthread, physics=preset.physics)
+            sims[n] = BatchSimulator(2 * n, nthread=nthread, physics=preset.physics, timestep=timestep)
         seeds = stability.probe_seeds(P)
         tws = [stability.twin_growth(sims[n], P, preset.qpos_si(), preset.qvel_si(), h, seed=(seeds + j) % 2**32)
                for j in range(probes)]
@@ -269,11 +302,17 @@ def abandoned_attempts(work: Path, history: list[dict]) -> list[dict]:
             for r in history for j, st in earlier_attempts(work, r["stage"], r["attempt"])]
 
 
-def stage_score(stage_preset, a: "SearchPlan", k: int):
-    """The score of a lengthening stage: speed-weighted, averaged over perturbed variants and plus the
-    stability terms if asked."""
+def stage_score(stage_preset, a: "SearchPlan", k: int, effort: bool = False):
+    """The score of stage k: for a lengthening stage speed-weighted, at both steps if asked, averaged over
+    perturbed variants and plus the stability terms if asked; for the final (effort) stage the
+    objective's J, the worse of both steps with both_steps. None where the optimizer's J is the score."""
+    nthread = a.workers or 1
+    if effort:
+        return (finer_step(stage_preset, lambda P, ev: np.asarray(ev.cost, float), a.timestep, nthread)
+                if a.both_steps else None)
     base = speed_shaped(stage_preset.objective, a.speed_weight, a.late_speed, a.steady_speed)
-    if a.robust_variants <= 0 and a.stability_weight <= 0 and a.knee_limit is None and a.scuff_weight == 0:
+    if (a.robust_variants <= 0 and a.stability_weight <= 0 and a.knee_limit is None and a.scuff_weight == 0
+            and not a.both_steps):
         return base
     if base is None:
         base = lambda P, ev: np.asarray(ev.cost, float)
@@ -281,15 +320,18 @@ def stage_score(stage_preset, a: "SearchPlan", k: int):
         base = knee_shaped(base, a.knee_weight, a.knee_limit)
     if a.scuff_weight > 0:
         base = scuff_shaped(base, a.scuff_weight)
+    if a.both_steps:
+        base = finer_step(stage_preset, base, a.timestep, nthread, late_from=a.late_speed)
     if a.robust_variants > 0:
         base = robust(stage_preset, base, a.robust_variants, a.robust_noise, seed=1000 + a.seed + k,
-                      nthread=a.workers or 1, aggregate=a.robust_aggregate, state_noise=a.robust_state_noise,
+                      nthread=nthread, aggregate=a.robust_aggregate, state_noise=a.robust_state_noise,
                       per_candidate=a.robust_per_candidate,
-                      late_from=a.late_speed)
+                      late_from=a.late_speed, timestep=a.timestep)
     if a.stability_weight > 0:
-        base = stability_shaped(stage_preset, base, a.stability_weight, nthread=a.workers or 1,
+        base = stability_shaped(stage_preset, base, a.stability_weight, nthread=nthread,
                                 horizon=max(a.stability_horizon, stage_preset.objective.t_max),
-                                periodicity_weight=a.periodicity_weight, probes=a.stability_probes)
+                                periodicity_weight=a.periodicity_weight, probes=a.stability_probes,
+                                timestep=a.timestep)
     return base
 
 
@@ -327,6 +369,8 @@ class SearchPlan:
     knee_limit: float | None = None         # deg: peak knee angle the stages penalise and their criterion allows
     knee_weight: float = 1.0                # score per deg of knee_excess
     scuff_weight: float = 0.0               # score per scuff per second (scuff_shaped)
+    timestep: float = DEFAULT_TIMESTEP      # s: the simulations' time step
+    both_steps: bool = False                # also simulate every candidate at timestep / 2; the worse counts
 
     def validate(self, start: Preset) -> "SearchPlan":
         """ValueError naming the first field that is out of range or would be ignored; return self."""
@@ -350,6 +394,8 @@ class SearchPlan:
             raise ValueError(f"knee_weight = {self.knee_weight} must be >= 0")
         if self.robust_aggregate not in ("mean", "max"):
             raise ValueError(f"robust_aggregate = {self.robust_aggregate!r} not in ('mean', 'max')")
+        if not 1e-4 <= self.timestep <= 0.005:
+            raise ValueError(f"timestep = {self.timestep} out of range [0.0001, 0.005] s")
         if not self.stages or min(self.stages) <= 0:
             raise ValueError(f"stages = {self.stages} must be one or more positive t_max (s)")
         if self.late_speed is not None:
@@ -385,6 +431,7 @@ def run_search(start: Preset, out: str | Path, a: SearchPlan, *, work: str | Pat
     status_file = work / "stages.json"
     done = json.loads(status_file.read_text()) if status_file.exists() else []
     t_end = time.time() + a.hours * 3600
+    steps = search_steps(a.timestep, a.both_steps)
     plan = [(t, False) for t in stages] + [(stages[-1], True)]
     params = np.array(done[-1]["params"]) if done else start.params.copy()
     for k, (t_max, effort) in enumerate(plan):
@@ -403,7 +450,8 @@ def run_search(start: Preset, out: str | Path, a: SearchPlan, *, work: str | Pat
             settings = OptimizeSettings(generations=a.final_generations if effort else a.stage_generations,
                                         seed=a.seed + 100 * attempt + k, sigma=a.sigma if k + attempt == 0 else a.restart_sigma,
                                         popsize=a.popsize, workers=a.workers, wall_time=max(1.0, t_end - time.time()),
-                                        window=a.window, late_from=None if effort else a.late_speed)
+                                        window=a.window, late_from=None if effort else a.late_speed,
+                                        timestep=a.timestep)
             stop = threading.Event()
             reached = {}
             checked = {}  # the criterion depends only on the best so far: simulate each new best once
@@ -420,8 +468,8 @@ def run_search(start: Preset, out: str | Path, a: SearchPlan, *, work: str | Pat
                     stop.set()
                     return
                 if checked.get("best") != ev["best"]:
-                    checked.update(best=ev["best"], result=good_enough(_p, np.asarray(ev["best_params"]), _t, a.speed_fraction,
-                                                                       a.stride_criterion, a.knee_limit))
+                    checked.update(best=ev["best"], result=good_enough_at(steps, _p, np.asarray(ev["best_params"]), _t,
+                                                                          a.speed_fraction, a.stride_criterion, a.knee_limit))
                 elif ev["generation"] % 5:
                     return
                 ok, t_sim, v, _ = checked["result"]
@@ -434,7 +482,7 @@ def run_search(start: Preset, out: str | Path, a: SearchPlan, *, work: str | Pat
             ckpt = attempt_checkpoint(work, k, attempt)
             res = optimize(stage_preset, settings, checkpoint=ckpt, resume=ckpt.exists(),
                            log_csv=ckpt.with_suffix(".csv"), progress=progress, stop_event=stop,
-                           score=None if effort else stage_score(stage_preset, a, k))
+                           score=stage_score(stage_preset, a, k, effort))
             # a restart that ends worse than an earlier attempt of this stage continues from that one's best
             best_earlier = best_attempt(work, k, attempt)
             if best_earlier is not None and best_earlier["best_cost"] < res.best_cost:
@@ -443,14 +491,14 @@ def run_search(start: Preset, out: str | Path, a: SearchPlan, *, work: str | Pat
                     f"{best_earlier['best_cost']:.3f}; keeping that one")
             else:
                 params, best_j = res.best_params, res.best_cost
-            ok, t_sim, v, _ = good_enough(stage_preset, params, t_max, a.speed_fraction, a.stride_criterion,
-                                          None if effort else a.knee_limit)
+            ok, t_sim, v, _ = good_enough_at(steps, stage_preset, params, t_max, a.speed_fraction, a.stride_criterion,
+                                             None if effort else a.knee_limit)
             if effort and not ok:  # the full objective may prefer an early fall (no effort counted)
                 log(f"stage {k} (full objective): its best falls or is slow (t_sim {t_sim:.2f} s, v {v:.2f} m/s); "
                     f"keeping the effort-free survivor")
                 params = np.asarray(done[-1]["params"], float)
-                ok, t_sim, v, best_j = good_enough(stage_preset, params, t_max, a.speed_fraction,
-                                                   a.stride_criterion)  # J: full objective
+                ok, t_sim, v, best_j = good_enough_at(steps, stage_preset, params, t_max, a.speed_fraction,
+                                                      a.stride_criterion)  # J: full objective
             record = {"stage": k, "attempt": attempt, "t_max": t_max, "effort": effort, "seed": settings.seed,
                       "J": best_j, "speed_weight": 1.0 if effort or obj.sv != 0 else a.speed_weight,
                       "generations": res.generations, "evaluations": res.evaluations,
@@ -460,7 +508,7 @@ def run_search(start: Preset, out: str | Path, a: SearchPlan, *, work: str | Pat
             dropped = abandoned_attempts(work, history)
             gens, wall = sum(r["generations"] for r in history), sum(r["wall_s"] for r in history)
             meta = {**keep_earlier(start.meta, "search"), "search": {
-                "command": command, "seed": a.seed, "mujoco": mujoco.__version__, "stages": history, "generations": int(gens),
+                "command": command, "seed": a.seed, "mujoco": mujoco.__version__, "timesteps": list(steps), "stages": history, "generations": int(gens),
                 "evaluations": int(sum(r["evaluations"] for r in history)), "wall_s": round(wall, 1),
                 "J_final_stage": best_j, "abandoned": dropped,
                 "generations_with_abandoned": int(gens + sum(r["generations"] for r in dropped)),

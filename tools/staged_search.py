@@ -16,6 +16,7 @@ from reflexcore.physics import KEYS as PHYSICS_KEYS
 from reflexcore.physics import PAPER
 from reflexcore.preset import PresetError, load_preset
 from reflexcore.search import SearchPlan, run_search
+from reflexcore.simulator import DEFAULT_TIMESTEP
 
 
 def main(argv=None) -> int:
@@ -89,6 +90,10 @@ def main(argv=None) -> int:
                          "(OpenSim's knee_angle, > 0 hyperextended; per 0.5 s window from 1 s on) to the score, and "
                          "their criterion asks for a peak knee angle <= DEG after the first third: stance knee flexion")
     ap.add_argument("--knee-weight", type=float, default=1.0, help="score per degree of knee excess (with --knee-limit)")
+    ap.add_argument("--timestep", type=float, default=DEFAULT_TIMESTEP, help="simulation time step (s)")
+    ap.add_argument("--both-steps", action="store_true",
+                    help="also simulate every candidate at half the time step and score the worse run; a stage "
+                         "passes only at both: a gait rather than a trajectory of one step size")
     add_physics_options(ap, "default: the paper's, hunt_crossley / hyfydy / controller, whatever the preset's")
     a = ap.parse_args(argv)
     try:
@@ -102,7 +107,7 @@ def main(argv=None) -> int:
         plan.validate(start)
     except ValueError as e:  # field names -> the options that set them
         names = {f.name for f in dataclasses.fields(SearchPlan)}
-        ap.error(re.sub(r"\b[a-z]+(?:_[a-z0-9]+)+\b",
+        ap.error(re.sub(r"\b[a-z]+(?:_[a-z0-9]+)+\b|\b[a-z]+\b(?= = )",
                         lambda m: "--" + m.group(0).replace("_", "-") if m.group(0) in names else m.group(0), str(e)))
     command = "python tools/staged_search.py " + " ".join(shlex.quote(x) for x in (argv or sys.argv[1:]))
     return run_search(start, a.out, plan, work=a.workdir, command=command)

@@ -84,6 +84,7 @@ def test_several_probes_score_the_worst_direction(hop):
     (dict(scuff_weight=-2.0), "scuff_weight = -2.0 must be >= 0"),
     (dict(knee_limit=90.0), "knee_limit = 90.0 out of range [-120, 60] deg"),
     (dict(knee_limit=5.0, knee_weight=-1.0), "knee_weight = -1.0 must be >= 0"),
+    (dict(timestep=0.02), "timestep = 0.02 out of range [0.0001, 0.005] s"),
 ])
 def test_plan_rejects_options_it_would_ignore(plan, says):
     """A negative weight or noise, or an option whose companion is off, is refused naming the field,
@@ -103,11 +104,45 @@ def test_plan_refuses_a_late_speed_it_could_not_use(plan, says):
         SearchPlan(**plan).validate(load_preset("run"))
 
 
-def test_command_line_names_the_options(capsys):
+@pytest.mark.parametrize("args, says", [
+    (["--robust-state-noise", "0.1"], "--robust-state-noise needs --robust-variants > 0"),
+    (["--timestep", "0"], "--timestep = 0.0 out of range [0.0001, 0.005] s"),
+])
+def test_command_line_names_the_options(args, says):
     """tools/staged_search.py turns a plan's field names into its options in a usage error."""
-    r = subprocess.run([sys.executable, str(ROOT / "tools" / "staged_search.py"), "hop_fwd", "out.toml",
-                        "--robust-state-noise", "0.1"], capture_output=True, text=True, timeout=120, cwd=ROOT)
-    assert r.returncode == 2 and "--robust-state-noise needs --robust-variants > 0" in r.stderr
+    r = subprocess.run([sys.executable, str(ROOT / "tools" / "staged_search.py"), "hop_fwd", "out.toml", *args],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 2 and says in r.stderr and "Traceback" not in r.stderr
+
+
+def test_finer_step_scores_the_worse_of_the_two_step_sizes(walk):
+    """search.finer_step: the score is the elementwise max of the base score of a run at the search's
+    step (the ev it is given) and of a run at half that step, each simulated here on its own."""
+    short = dataclasses.replace(walk, objective=objective_for(walk, 1.5))
+    base = lambda P, ev: -np.asarray(ev.t_sim, float)  # lower is better: the shorter life is the worse
+    rng = np.random.default_rng(5)
+    P = pathway.clip_vector(walk.params + 0.02 * rng.standard_normal((4, 71)))
+    coarse = evaluate.evaluate_batch(P, short, nthread=1, timestep=0.002)
+    fine = evaluate.evaluate_batch(P, short, nthread=1, timestep=0.001)
+    assert np.any(coarse.t_sim != fine.t_sim)  # the step matters
+    got = search.finer_step(short, base, 0.002, nthread=1)(P, coarse)
+    np.testing.assert_array_equal(got, -np.minimum(coarse.t_sim, fine.t_sim))
+
+
+def test_the_criterion_at_both_steps_fails_where_one_step_falls(hop):
+    """good_enough_at(search_steps(dt, True)): with t_max between hop_fwd's fall times at 1 and 0.5 ms
+    (6.2 and 2.8 s), one step passes and the other does not, so the criterion fails and reports
+    the failing run."""
+    falls = {dt: float(evaluate.evaluate_batch(hop.params[None], dataclasses.replace(
+        hop, objective=objective_for(hop, 12.0)), nthread=1, timestep=dt).t_sim[0]) for dt in (0.001, 0.0005)}
+    assert abs(falls[0.001] - falls[0.0005]) > 0.5, falls
+    t_max = 0.5 * (falls[0.001] + falls[0.0005])
+    stage = dataclasses.replace(hop, objective=objective_for(hop, t_max))
+    longer = max(falls, key=falls.get)
+    assert search.good_enough(stage, hop.params, t_max, 0.0, timestep=longer)[0]
+    ok, t_sim, _, _ = search.good_enough_at(search.search_steps(0.001, True), stage, hop.params, t_max, 0.0)
+    assert not ok and t_sim == pytest.approx(min(falls.values()), abs=1e-9)
+    assert search.search_steps(0.001, False) == (0.001,)
 
 
 def test_speed_shaped_score_prefers_survival_at_speed(walk):
@@ -358,6 +393,22 @@ def test_staged_search_provenance_counts_the_attempts_it_restarted(tmp_path):
         (0, j, 1) for j in range(kept["attempt"])]
     assert m["generations_with_abandoned"] == kept["generations"] + kept["attempt"]
     assert m["wall_s_with_abandoned"] == pytest.approx(m["wall_s"] + sum(r["wall_s"] for r in m["abandoned"]), abs=0.1)
+
+
+def test_staged_search_at_both_steps_records_them_and_passes_at_each(tmp_path):
+    """End to end with both_steps: the written preset records both time steps, and its stage's result
+    survives the stage at 1 ms and at 0.5 ms (the criterion was tested at each)."""
+    out = tmp_path / "hop.toml"
+    plan = SearchPlan(stages=[0.4], popsize=4, workers=1, sigma=0.001, early_v_tgt=1.2, speed_fraction=0.1,
+                      final_generations=1, hours=0.1, both_steps=True)
+    assert search.run_search(load_preset("hop_fwd"), out, plan, work=tmp_path / "work", log=QUIET) == 0
+    lengthen, final = json.loads((tmp_path / "work" / "stages.json").read_text())
+    assert lengthen["stop"] == "criterion"
+    shipped = load_preset(out)
+    assert shipped.meta["search"]["timesteps"] == [0.001, 0.0005]
+    stage = dataclasses.replace(shipped, objective=dataclasses.replace(shipped.objective, sv=0, v_tgt=1.2, w_act=0.0))
+    for dt in (0.001, 0.0005):
+        assert search.good_enough(stage, np.asarray(lengthen["params"]), 0.4, 0.1, timestep=dt)[0]
 
 
 def test_keep_at_limit_ends_a_stage_at_its_generation_limit_instead_of_restarting(tmp_path):
