@@ -225,6 +225,28 @@ def test_the_hunt_crossley_walker_meets_the_walk_fwd_row_on_the_papers_contact_a
         assert r.fell and r.t_sim < 2.0, (other, r.t_sim)
 
 
+def test_the_hunt_crossley_backward_walker_walks_30_s_at_three_step_sizes():
+    """walk_bkw_hc (README, 'Gait presets'): found on Hunt-Crossley contact and Hyfydy's activation with the
+    relaxed muscle start, every candidate of its contact step at 1 and 0.5 ms (--both-steps). It walks 30 s
+    there at 1, 0.5 and 0.25 ms, backwards in the walk class at -1.05 m/s or faster (measured -1.10; the row's
+    -1.20 +- 0.05 is not met), its twins along three probes grow slower per stride than the 30 s bound, and
+    at least 5 of the gait test's 8 nudges walk on. walk_bkw's parameters fall within 2 s on this physics."""
+    from reflexcore import stability
+    from reflexcore.evaluate import evaluate_batch
+    from reflexcore.physics import Physics
+    p = load_preset("walk_bkw_hc")
+    assert p.physics == Physics("hunt_crossley", "hyfydy", "relaxed") and p.objective == TABLE3["walk_bkw"]
+    s = _thirty_s_at_both_steps("walk_bkw_hc")
+    assert evaluate_batch(p.params[None], p, timestep=0.00025).t_sim[0] >= 30.0 - 1e-6, "falls at 0.25 ms"
+    assert not s["fell"] and s["gait"] == "walk" and s["velocity"] <= -1.05, s
+    tw = stability.preset_twins(p, 30.0, probes=3)
+    assert np.all(tw.growth < stability.growth_bound(30.0, abs(s["stride_duration"]))), tw.growth
+    assert _nudged_survivors("walk_bkw_hc")["walk_bkw_hc"] >= 5
+    old = load_preset("walk_bkw")
+    r = simulate(old.params, old.qpos_si(), old.qvel_si(), 30.0, physics=p.physics)
+    assert r.fell and r.t_sim < 2.0, r.t_sim
+
+
 def test_each_run_runs_on_its_own_physics_only():
     """README ('Gait presets'): run_mujoco, the run found on MuJoCo's contact, still runs 30 s there at
     >= 3.0 m/s (run class) and falls within 2 s on the paper's physics; run's parameters, found on the
