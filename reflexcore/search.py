@@ -302,20 +302,24 @@ def abandoned_attempts(work: Path, history: list[dict]) -> list[dict]:
             for r in history for j, st in earlier_attempts(work, r["stage"], r["attempt"])]
 
 
+def objective_cost(P, ev) -> np.ndarray:
+    """The optimizer's own score: each candidate's J under the stage objective (ev.cost)."""
+    return np.asarray(ev.cost, float)
+
+
 def stage_score(stage_preset, a: "SearchPlan", k: int, effort: bool = False):
     """The score of stage k: for a lengthening stage speed-weighted, at both steps if asked, averaged over
     perturbed variants and plus the stability terms if asked; for the final (effort) stage the
     objective's J, the worse of both steps with both_steps. None where the optimizer's J is the score."""
     nthread = a.workers or 1
     if effort:
-        return (finer_step(stage_preset, lambda P, ev: np.asarray(ev.cost, float), a.timestep, nthread)
-                if a.both_steps else None)
+        return finer_step(stage_preset, objective_cost, a.timestep, nthread) if a.both_steps else None
     base = speed_shaped(stage_preset.objective, a.speed_weight, a.late_speed, a.steady_speed)
     if (a.robust_variants <= 0 and a.stability_weight <= 0 and a.knee_limit is None and a.scuff_weight == 0
             and not a.both_steps):
         return base
     if base is None:
-        base = lambda P, ev: np.asarray(ev.cost, float)
+        base = objective_cost
     if a.knee_limit is not None:
         base = knee_shaped(base, a.knee_weight, a.knee_limit)
     if a.scuff_weight > 0:
