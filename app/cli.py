@@ -7,6 +7,7 @@ import math
 import sys
 
 from reflexcore.pathway import ParameterError
+from reflexcore.physics import TIMESTEP_RANGE
 from reflexcore.preset import T_MAX_MAX, PresetError, objective_for
 
 from .outputs import OutputError, atomic_output, check_output, write_text
@@ -43,6 +44,21 @@ def duration_type(flag: str = "--duration"):
     return _positive(flag, 0, T_MAX_MAX, " s")
 
 
+def timestep_type(flag: str = "--timestep"):
+    """argparse type of a physics time step: reflexcore.physics.TIMESTEP_RANGE (s), closed at both ends."""
+    lo, hi = TIMESTEP_RANGE
+
+    def conv(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{text} out of range [{lo:g}, {hi:g}] s")
+        return v
+    return conv
+
+
 def add_force(p) -> None:
     p.add_argument("--force", action="store_true", help="replace output files that exist")
 
@@ -56,7 +72,7 @@ def add_simulate(sub) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--csv", metavar="FILE", help="write the signals every 10 ms as CSV")
     p.add_argument("--rrd", metavar="FILE", help="write a Rerun recording (.rrd)")
-    p.add_argument("--timestep", type=_positive("--timestep", 0, 0.01), help="physics time step (s)")
+    p.add_argument("--timestep", type=timestep_type(), help="physics time step (s)")
     add_force(p)
     add_physics_options(p, "default: the preset's")
     p.set_defaults(func=run_simulate)
@@ -103,7 +119,7 @@ def add_bench(sub) -> None:
     p.add_argument("--json", metavar="FILE", nargs="?", const="-", help="write one JSON object (to FILE, or stdout)")
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--threads", type=int, default=None, help="batch threads (default: all cores)")
-    p.add_argument("--timestep", type=_positive("--timestep", 0, 0.01), default=None)
+    p.add_argument("--timestep", type=timestep_type(), default=None)
     p.add_argument("--steps", type=int, default=400, help="steps per timing window")
     p.add_argument("--repeats", type=int, default=5, help="timings per measurement (the fastest is kept)")
     p.add_argument("--no-generation", action="store_true", help="skip the CMA-ES generation timing")

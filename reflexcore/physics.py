@@ -15,6 +15,9 @@ STARTS = ("controller", "relaxed")
 FIELDS = {"contact": CONTACTS, "activation": ACTIVATIONS, "start": STARTS}
 MIX = "start_mix"  # the one numeric field
 KEYS = (*FIELDS, MIX)  # every key of a [physics] table
+# s: the time steps every entry point accepts (simulate, bench, optimize, the staged search). Above
+# 10 ms the 10-35 ms reflex delays round to one to four steps; below 10 us a 30 s run is 3 million steps.
+TIMESTEP_RANGE = (1e-5, 0.01)
 
 
 class PhysicsError(ValueError):

@@ -65,6 +65,7 @@ from .evaluate import TRACK_DT, evaluate_batch, first_window_after
 from .names import COORDS, KNEES
 from .objective import PENALTY, cost_terms
 from .optimize import OptimizeSettings, load_checkpoint, optimize
+from .physics import TIMESTEP_RANGE
 from .preset import Preset, keep_earlier, objective_for, save_preset
 from .simulator import DEFAULT_TIMESTEP, SCUFF_FROM, BatchSimulator, simulate
 
@@ -398,8 +399,9 @@ class SearchPlan:
             raise ValueError(f"knee_weight = {self.knee_weight} must be >= 0")
         if self.robust_aggregate not in ("mean", "max"):
             raise ValueError(f"robust_aggregate = {self.robust_aggregate!r} not in ('mean', 'max')")
-        if not 1e-4 <= self.timestep <= 0.005:
-            raise ValueError(f"timestep = {self.timestep} out of range [0.0001, 0.005] s")
+        lo, hi = TIMESTEP_RANGE
+        if not lo <= self.timestep <= hi:
+            raise ValueError(f"timestep = {self.timestep} out of range [{lo:g}, {hi:g}] s")
         if not self.stages or min(self.stages) <= 0:
             raise ValueError(f"stages = {self.stages} must be one or more positive t_max (s)")
         if self.late_speed is not None:

@@ -12,7 +12,6 @@ slider's step, so the pick is the gait itself, nearer the human curve: a selecti
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import shlex
 import sys
@@ -21,6 +20,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from app.cli import Parser
 from reflexcore.evaluate import evaluate_batch
 from reflexcore.preset import PresetError, keep_earlier, load_preset, save_preset
 from reflexcore.simulator import DEFAULT_TIMESTEP
@@ -39,7 +39,7 @@ def _fail(msg: str) -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("preset")
     ap.add_argument("out")
     ap.add_argument("--seed", type=int, default=0)

@@ -11,6 +11,7 @@ import re
 import shlex
 import sys
 
+from app.cli import Parser
 from app.physics_args import add_physics_options, physics_of
 from reflexcore.physics import KEYS as PHYSICS_KEYS
 from reflexcore.physics import PAPER
@@ -20,7 +21,7 @@ from reflexcore.simulator import DEFAULT_TIMESTEP
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("preset")
     ap.add_argument("out")
     ap.add_argument("--seed", type=int, default=1)

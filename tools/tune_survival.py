@@ -8,7 +8,6 @@ was itself climbed keeps its climb's provenance as meta.search_tunable_1 (then _
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import shlex
@@ -19,6 +18,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from app.cli import Parser
 from reflexcore.atomic import atomic_write
 from reflexcore.preset import PresetError, keep_earlier, load_preset, save_preset
 from reflexcore.tunability import AscentSettings, ascent_step
@@ -32,7 +32,7 @@ def _fail(msg: str) -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("preset")
     ap.add_argument("out")
     ap.add_argument("--steps", type=int, default=60, help="total steps (a resume runs up to this many)")

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..pathway import N_PARAMS
 from ..preset import T_MAX_MAX
+from ..physics import TIMESTEP_RANGE
 from ..simulator import DEFAULT_TIMESTEP
 
 STOP_REASONS = ("generations", "converged", "wall_time", "stopped")  # plus 'cma:<criterion>'
@@ -76,8 +77,8 @@ class OptimizeSettings:
             raise bad("min_progress", "[0, inf) (0 disables the stop rule)")
         if not _is_int(self.window) or self.window < 1:
             raise bad("window", "[1, inf) generations (an integer)")
-        if not _is_real(self.timestep) or not 0 < self.timestep <= 0.01:
-            raise bad("timestep", "(0, 0.01] s")
+        if not _is_real(self.timestep) or not TIMESTEP_RANGE[0] <= self.timestep <= TIMESTEP_RANGE[1]:
+            raise bad("timestep", "[{:g}, {:g}] s".format(*TIMESTEP_RANGE))
         if self.late_from is not None and (not _is_real(self.late_from) or not 0 < self.late_from <= T_MAX_MAX):
             raise bad("late_from", f"(0, {T_MAX_MAX:g}] s (below the simulated time) or None")
         return self

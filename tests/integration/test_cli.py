@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import csv
 import json
+import pathlib
 import re
 import subprocess
 import sys
@@ -102,6 +103,23 @@ def test_bad_input_exits_2_with_one_line(args, needle):
     assert r.returncode == 2
     assert needle in r.stderr
     assert r.stdout == ""
+
+
+@pytest.mark.parametrize("step", ["2e-06", "0.02", "0"])
+def test_every_entry_point_refuses_the_same_time_steps(step, tmp_path):
+    """simulate, bench, optimize and the staged search share reflexcore.physics.TIMESTEP_RANGE: a step
+    outside [1e-05, 0.01] s is refused by each in one line naming the option and that range, exit 2."""
+    root = pathlib.Path(__file__).resolve().parents[2]
+    runs = [cli("simulate", "walk_fwd", "--timestep", step, check=False),
+            cli("bench", "--timestep", step, check=False),
+            cli("optimize", "walk_fwd", "--timestep", step, "--out", str(tmp_path / "o.toml"), check=False),
+            subprocess.run([sys.executable, str(root / "tools" / "staged_search.py"), "walk_fwd", str(tmp_path / "s.toml"),
+                            "--timestep", step], capture_output=True, text=True, timeout=120, cwd=root)]
+    for r in runs:
+        line = r.stderr.strip()
+        assert r.returncode == 2 and "--timestep" in line and "[1e-05, 0.01] s" in line, line
+        assert len(line.splitlines()) == 1 and "Traceback" not in line
+    assert not any(tmp_path.iterdir())
 
 
 def test_bad_toml_names_the_line(tmp_path):

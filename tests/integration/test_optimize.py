@@ -61,7 +61,7 @@ def same(a, b):
     ("window", 0, "window = 0 out of range [1, inf)"),
     ("min_progress", -1e-3, "min_progress = -0.001 out of range [0, inf)"),
     ("wall_time", 0, "wall_time = 0 out of range (0, inf) s"),
-    ("timestep", 0.1, "timestep = 0.1 out of range (0, 0.01] s"),
+    ("timestep", 0.1, "timestep = 0.1 out of range [1e-05, 0.01] s"),
     ("seed", True, "seed = True out of range [0, 4294967295]"),
 ])
 def test_settings_validate_names_field_and_range(field, value, words):

@@ -84,7 +84,7 @@ def test_several_probes_score_the_worst_direction(hop):
     (dict(scuff_weight=-2.0), "scuff_weight = -2.0 must be >= 0"),
     (dict(knee_limit=90.0), "knee_limit = 90.0 out of range [-120, 60] deg"),
     (dict(knee_limit=5.0, knee_weight=-1.0), "knee_weight = -1.0 must be >= 0"),
-    (dict(timestep=0.02), "timestep = 0.02 out of range [0.0001, 0.005] s"),
+    (dict(timestep=0.02), "timestep = 0.02 out of range [1e-05, 0.01] s"),
 ])
 def test_plan_rejects_options_it_would_ignore(plan, says):
     """A negative weight or noise, or an option whose companion is off, is refused naming the field,
@@ -106,7 +106,7 @@ def test_plan_refuses_a_late_speed_it_could_not_use(plan, says):
 
 @pytest.mark.parametrize("args, says", [
     (["--robust-state-noise", "0.1"], "--robust-state-noise needs --robust-variants > 0"),
-    (["--timestep", "0"], "--timestep = 0.0 out of range [0.0001, 0.005] s"),
+    (["--timestep", "0"], "--timestep = 0.0 out of range [1e-05, 0.01] s"),
 ])
 def test_command_line_names_the_options(args, says):
     """tools/staged_search.py turns a plan's field names into its options in a usage error."""
