@@ -681,7 +681,10 @@ class TunerApp:
         return (len(ft) - 1) / (ft[-1] - ft[0])
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
-        """A new tab: a side view of the model (the scene itself is shared)."""
+        """A new tab: a side view of the model (the scene itself is shared). A tab that closed before
+        this ran gets nothing: a message queued for it would never be delivered."""
+        if client.client_id not in self.server.get_clients():
+            return
         try:
             self.set_camera(client, "Side")
         except Exception:  # noqa: BLE001

@@ -232,9 +232,10 @@ def test_an_edit_applies_the_value_sent_though_the_server_moved_the_widget_first
     for _ in range(pool._max_workers):
         assert running.acquire(timeout=20)
     try:
-        client.send(raw_update(h._impl.uuid, {"value": 3.5}))
-        wait_for(lambda: h.value == 3.5, what="viser to store the sent value")
-        h.value = 0.0  # what the clock writes while playback still stands at 0 s
+        with app.lock:  # the clock writes under the lock: it cannot overwrite the stored value unseen
+            client.send(raw_update(h._impl.uuid, {"value": 3.5}))
+            wait_for(lambda: h.value == 3.5, what="viser to store the sent value")
+            h.value = 0.0  # what the clock writes while playback still stands at 0 s
     finally:
         gate.set()
     wait_for(lambda: app.playback.t == pytest.approx(3.5), what="the seek to the sent time")
