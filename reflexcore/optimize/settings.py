@@ -7,8 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..pathway import N_PARAMS
-from ..preset import T_MAX_MAX
 from ..physics import TIMESTEP_RANGE
+from ..preset import T_MAX_MAX
 from ..simulator import DEFAULT_TIMESTEP
 
 STOP_REASONS = ("generations", "converged", "wall_time", "stopped")  # plus 'cma:<criterion>'
