@@ -27,14 +27,15 @@ class Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def _positive(name: str, lo: float = 0.0, hi: float = math.inf, unit: str = ""):
+def _positive(name: str, lo: float = 0.0, hi: float = math.inf, unit: str = "", lo_closed: bool = False):
+    """argparse type of a finite number in (lo, hi], or [lo, hi] with lo_closed."""
     def conv(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-        if not (lo < v <= hi) or not math.isfinite(v):
-            raise argparse.ArgumentTypeError(f"{text} out of range ({lo:g}, {hi:g}]{unit}")
+        if not (lo <= v <= hi if lo_closed else lo < v <= hi) or not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{text} out of range {'[' if lo_closed else '('}{lo:g}, {hi:g}]{unit}")
         return v
     return conv
 
@@ -46,17 +47,7 @@ def duration_type(flag: str = "--duration"):
 
 def timestep_type(flag: str = "--timestep"):
     """argparse type of a physics time step: reflexcore.physics.TIMESTEP_RANGE (s), closed at both ends."""
-    lo, hi = TIMESTEP_RANGE
-
-    def conv(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-        if not lo <= v <= hi:
-            raise argparse.ArgumentTypeError(f"{text} out of range [{lo:g}, {hi:g}] s")
-        return v
-    return conv
+    return _positive(flag, *TIMESTEP_RANGE, " s", lo_closed=True)
 
 
 def add_force(p) -> None:
