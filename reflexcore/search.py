@@ -38,6 +38,11 @@ makes a peak knee angle <= L after the first third part of their criterion: a wa
 knee backwards in stance (the paper's "straight knee", here up to +30 deg) is pushed towards stance
 knee flexion, as in the paper's Walk Fwd 2.
 
+winter_weight W adds W x (1 - R) to the lengthening stages' score, R the candidate's correlation with
+Winter's `winter_curve` (hip, knee, ankle or grf; gait.max_xcorr over the recorded run's cycles, 0 without a
+whole cycle): among survivors the gait nearer the human curve ranks first. winter_min makes R >= it part of
+the criterion (it needs stride_criterion, whose recorded run measures R): the rows ask for R >= the paper's.
+
 timestep sets the simulations' step (s, default 1 ms). both_steps also simulates every candidate at
 half of it and scores the worse run (finer_step), and a stage passes only if it passes at both: on
 Hunt-Crossley contact a search at one step can find a trajectory of that step rather than a gait (a
@@ -68,16 +73,19 @@ from .optimize import OptimizeSettings, load_checkpoint, optimize
 from .physics import TIMESTEP_RANGE
 from .preset import Preset, keep_earlier, objective_for, save_preset
 from .simulator import DEFAULT_TIMESTEP, SCUFF_FROM, BatchSimulator, simulate
+from .summary import CURVES, summarize
+from .tunability import winter_r
 
 
 def good_enough(preset, params, t_max: float, fraction: float, stride: bool = False,
-                knee_limit: float | None = None,
-                timestep: float = DEFAULT_TIMESTEP) -> tuple[bool, float, float, float]:
+                knee_limit: float | None = None, timestep: float = DEFAULT_TIMESTEP,
+                winter: tuple[str, float] | None = None) -> tuple[bool, float, float, float]:
     """(passes, t_sim, velocity, J) of params under the stage objective: survives t_max at speed
     (>= fraction of the target speed for sv = 0, >= fraction m/s in the right direction for sv = +-1).
     The speed is d / t_max, or with `stride` gait.analyze's mean velocity over whole strides (what
     `reflexgait simulate` reports and the gait rows test). With knee_limit (deg) the peak knee angle
-    of either leg after the first third of t_max must also be <= knee_limit. timestep: of the simulation (s)."""
+    of either leg after the first third of t_max must also be <= knee_limit. With winter = (curve, R_min) the
+    recorded run's R against Winter's curve must be >= R_min (needs stride). timestep: of the simulation (s)."""
     obj = preset.objective
     if stride:  # one recorded run gives both the outcome and the strides
         r = simulate(params, preset.qpos_si(), preset.qvel_si(), t_max, physics=preset.physics, timestep=timestep)
@@ -86,14 +94,20 @@ def good_enough(preset, params, t_max: float, fraction: float, stride: bool = Fa
         v = v if np.isfinite(v) else 0.0
         late = r.coords[r.time >= t_max / 3][:, list(KNEES)]
         knee = np.degrees(late.max()) if late.size else np.inf
+        if winter is not None:
+            R = summarize(r, dataclasses.replace(obj, t_max=t_max))[f"R_{winter[0]}"]
+            winter_ok = R is not None and R >= winter[1]
     else:
+        if winter is not None:
+            raise ValueError("a Winter criterion needs the recorded run: stride=True")
         ev = evaluate_batch(params[None, :], preset, nthread=1, timestep=timestep)
         t_sim, v, j = float(ev.t_sim[0]), float(ev.distance[0]) / t_max, float(ev.cost[0])
         late = ev.knee_track[0, first_window_after(t_max / 3):]
         knee = np.degrees(np.nanmax(late)) if np.isfinite(late).any() else np.inf
     sign, need = (np.sign(obj.v_tgt), fraction * abs(obj.v_tgt)) if obj.sv == 0 else (obj.sv, fraction)
     knee_ok = knee_limit is None or knee <= knee_limit
-    return bool(t_sim >= t_max - 1e-6 and sign * v >= need and knee_ok), t_sim, v, j
+    ok = t_sim >= t_max - 1e-6 and sign * v >= need and knee_ok and (winter is None or winter_ok)
+    return bool(ok), t_sim, v, j
 
 
 def search_steps(timestep: float, both_steps: bool) -> tuple[float, ...]:
@@ -102,10 +116,12 @@ def search_steps(timestep: float, both_steps: bool) -> tuple[float, ...]:
 
 
 def good_enough_at(steps, preset, params, t_max: float, fraction: float, stride: bool = False,
-                   knee_limit: float | None = None) -> tuple[bool, float, float, float]:
+                   knee_limit: float | None = None,
+                   winter: tuple[str, float] | None = None) -> tuple[bool, float, float, float]:
     """good_enough at every time step of `steps` (s): passes only if it passes at each; the outcome
     reported is the first failing step's (the first step's if all pass), so a log line shows what failed."""
-    results = [good_enough(preset, params, t_max, fraction, stride, knee_limit, timestep=dt) for dt in steps]
+    results = [good_enough(preset, params, t_max, fraction, stride, knee_limit, timestep=dt, winter=winter)
+               for dt in steps]
     return next((r for r in results if not r[0]), results[0])
 
 
@@ -157,6 +173,16 @@ def knee_shaped(base_score, weight: float, limit_deg: float):
     """base_score(P, ev) + weight x knee_excess(ev.knee_track, limit_deg) (score units per deg)."""
     def score(P, ev):
         return np.asarray(base_score(P, ev), float) + weight * knee_excess(ev.knee_track, limit_deg)
+    return score
+
+
+def winter_shaped(preset, base_score, weight: float, curve: str, nthread: int, timestep: float = DEFAULT_TIMESTEP):
+    """A score(P, ev): base_score + weight x (1 - max(R, 0)), R each candidate's correlation with Winter's
+    `curve` over a recorded run of the stage's t_max (tunability.winter_r; 0 without a whole cycle). It costs
+    one more simulation per candidate. timestep: of that run (s)."""
+    def score(P, ev):
+        R = winter_r(preset, np.atleast_2d(P), curve, preset.objective.t_max, timestep=timestep, nthread=nthread)
+        return np.asarray(base_score(P, ev), float) + weight * (1.0 - np.clip(np.nan_to_num(R, nan=0.0), 0.0, 1.0))
     return score
 
 
@@ -317,7 +343,7 @@ def stage_score(stage_preset, a: "SearchPlan", k: int, effort: bool = False):
         return finer_step(stage_preset, objective_cost, a.timestep, nthread) if a.both_steps else None
     base = speed_shaped(stage_preset.objective, a.speed_weight, a.late_speed, a.steady_speed)
     if (a.robust_variants <= 0 and a.stability_weight <= 0 and a.knee_limit is None and a.scuff_weight == 0
-            and not a.both_steps):
+            and a.winter_weight == 0 and not a.both_steps):
         return base
     if base is None:
         base = objective_cost
@@ -325,6 +351,8 @@ def stage_score(stage_preset, a: "SearchPlan", k: int, effort: bool = False):
         base = knee_shaped(base, a.knee_weight, a.knee_limit)
     if a.scuff_weight > 0:
         base = scuff_shaped(base, a.scuff_weight)
+    if a.winter_weight > 0:
+        base = winter_shaped(stage_preset, base, a.winter_weight, a.winter_curve, nthread, a.timestep)
     if a.both_steps:
         base = finer_step(stage_preset, base, a.timestep, nthread, late_from=a.late_speed)
     if a.robust_variants > 0:
@@ -376,6 +404,13 @@ class SearchPlan:
     scuff_weight: float = 0.0               # score per scuff per second (scuff_shaped)
     timestep: float = DEFAULT_TIMESTEP      # s: the simulations' time step
     both_steps: bool = False                # also simulate every candidate at timestep / 2; the worse counts
+    winter_weight: float = 0.0              # score per unit of 1 - R against Winter's winter_curve (winter_shaped)
+    winter_curve: str = "grf"               # hip, knee, ankle or grf
+    winter_min: float | None = None         # criterion: R >= this (needs stride_criterion)
+
+    def winter(self) -> tuple[str, float] | None:
+        """(curve, R_min) of the stage criterion, or None without winter_min."""
+        return None if self.winter_min is None else (self.winter_curve, self.winter_min)
 
     def validate(self, start: Preset) -> "SearchPlan":
         """ValueError naming the first field that is out of range or would be ignored; return self."""
@@ -397,6 +432,16 @@ class SearchPlan:
             raise ValueError("knee_weight needs knee_limit")
         if self.knee_weight < 0:
             raise ValueError(f"knee_weight = {self.knee_weight} must be >= 0")
+        if self.winter_weight < 0:
+            raise ValueError(f"winter_weight = {self.winter_weight} must be >= 0")
+        if self.winter_curve not in CURVES:
+            raise ValueError(f"winter_curve = {self.winter_curve!r} not one of {', '.join(CURVES)}")
+        if self.winter_min is not None and not -1.0 <= self.winter_min <= 1.0:
+            raise ValueError(f"winter_min = {self.winter_min} out of range [-1, 1]")
+        if self.winter_min is not None and not self.stride_criterion:
+            raise ValueError("winter_min needs stride_criterion (R is measured on the recorded run)")
+        if self.winter_curve != "grf" and self.winter_weight == 0 and self.winter_min is None:
+            raise ValueError("winter_curve needs winter_weight > 0 or winter_min")
         if self.robust_aggregate not in ("mean", "max"):
             raise ValueError(f"robust_aggregate = {self.robust_aggregate!r} not in ('mean', 'max')")
         lo, hi = TIMESTEP_RANGE
@@ -475,7 +520,8 @@ def run_search(start: Preset, out: str | Path, a: SearchPlan, *, work: str | Pat
                     return
                 if checked.get("best") != ev["best"]:
                     checked.update(best=ev["best"], result=good_enough_at(steps, _p, np.asarray(ev["best_params"]), _t,
-                                                                          a.speed_fraction, a.stride_criterion, a.knee_limit))
+                                                                          a.speed_fraction, a.stride_criterion, a.knee_limit,
+                                                                          a.winter()))
                 elif ev["generation"] % 5:
                     return
                 ok, t_sim, v, _ = checked["result"]
@@ -498,7 +544,7 @@ def run_search(start: Preset, out: str | Path, a: SearchPlan, *, work: str | Pat
             else:
                 params, best_j = res.best_params, res.best_cost
             ok, t_sim, v, _ = good_enough_at(steps, stage_preset, params, t_max, a.speed_fraction, a.stride_criterion,
-                                             None if effort else a.knee_limit)
+                                             None if effort else a.knee_limit, None if effort else a.winter())
             if effort and not ok:  # the full objective may prefer an early fall (no effort counted)
                 log(f"stage {k} (full objective): its best falls or is slow (t_sim {t_sim:.2f} s, v {v:.2f} m/s); "
                     f"keeping the effort-free survivor")

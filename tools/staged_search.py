@@ -18,6 +18,7 @@ from reflexcore.physics import PAPER
 from reflexcore.preset import PresetError, load_preset
 from reflexcore.search import SearchPlan, run_search
 from reflexcore.simulator import DEFAULT_TIMESTEP
+from reflexcore.summary import CURVES
 
 
 def main(argv=None) -> int:
@@ -95,6 +96,12 @@ def main(argv=None) -> int:
     ap.add_argument("--both-steps", action="store_true",
                     help="also simulate every candidate at half the time step and score the worse run; a stage "
                          "passes only at both: a gait rather than a trajectory of one step size")
+    ap.add_argument("--winter-weight", type=float, default=0.0,
+                    help="lengthening stages add this x (1 - R) to the score, R the recorded run's correlation with "
+                         "Winter's --winter-curve (one more simulation per candidate)")
+    ap.add_argument("--winter-curve", choices=CURVES, default="grf", help="the human curve of --winter-weight and --winter-min")
+    ap.add_argument("--winter-min", type=float, default=None, metavar="R",
+                    help="with --stride-criterion: the stage criterion also asks for R >= this")
     add_physics_options(ap, "default: the paper's, hunt_crossley / hyfydy / controller, whatever the preset's")
     a = ap.parse_args(argv)
     try:

@@ -85,6 +85,11 @@ def test_several_probes_score_the_worst_direction(hop):
     (dict(knee_limit=90.0), "knee_limit = 90.0 out of range [-120, 60] deg"),
     (dict(knee_limit=5.0, knee_weight=-1.0), "knee_weight = -1.0 must be >= 0"),
     (dict(timestep=0.02), "timestep = 0.02 out of range [1e-05, 0.01] s"),
+    (dict(winter_weight=-5.0), "winter_weight = -5.0 must be >= 0"),
+    (dict(winter_weight=1.0, winter_curve="elbow"), "winter_curve = 'elbow' not one of hip, knee, ankle, grf"),
+    (dict(winter_min=1.5, stride_criterion=True), "winter_min = 1.5 out of range [-1, 1]"),
+    (dict(winter_min=0.9), "winter_min needs stride_criterion"),
+    (dict(winter_curve="hip"), "winter_curve needs winter_weight > 0 or winter_min"),
 ])
 def test_plan_rejects_options_it_would_ignore(plan, says):
     """A negative weight or noise, or an option whose companion is off, is refused naming the field,
@@ -107,6 +112,7 @@ def test_plan_refuses_a_late_speed_it_could_not_use(plan, says):
 @pytest.mark.parametrize("args, says", [
     (["--robust-state-noise", "0.1"], "--robust-state-noise needs --robust-variants > 0"),
     (["--timestep", "0"], "--timestep = 0.0 out of range [1e-05, 0.01] s"),
+    (["--winter-min", "0.9"], "--winter-min needs --stride-criterion"),
 ])
 def test_command_line_names_the_options(args, says):
     """tools/staged_search.py turns a plan's field names into its options in a usage error."""
@@ -267,6 +273,31 @@ def test_knee_shaping_and_criterion_see_walk_fwds_hyperextended_stance():
         assert search.good_enough(stage, w.params, 4.0, 0.5, stride)[0]
         assert not search.good_enough(stage, w.params, 4.0, 0.5, stride, knee_limit=5.0)[0]
         assert search.good_enough(stage, w.params, 4.0, 0.5, stride, knee_limit=40.0)[0]
+
+
+def test_the_winter_term_and_criterion_use_the_recorded_runs_r(walk):
+    """winter_shaped adds W x (1 - R), R of each candidate's GRF against Winter's from a run simulated here on
+    its own (summarize), 1 x W for a candidate without a whole cycle (the initial mean falls at 0.8 s); the
+    criterion with winter_min just under walk_fwd_robust's R passes it, just over fails it, and without
+    the recorded run it is refused."""
+    from reflexcore.simulator import simulate
+    from reflexcore.summary import summarize
+    w = load_preset("walk_fwd_robust")
+    stage = dataclasses.replace(w, objective=dataclasses.replace(w.objective, t_max=4.0, w_act=0.0))
+    P = np.stack([w.params, walk.params])
+    ev = evaluate.evaluate_batch(P, stage, nthread=1)
+    zero = lambda P, ev: np.zeros(len(P))  # noqa: E731
+    got = search.winter_shaped(stage, zero, 50.0, "grf", nthread=1)(P, ev)
+    R = summarize(simulate(w.params, w.qpos_si(), w.qvel_si(), 4.0, physics=w.physics), stage.objective)["R_grf"]
+    assert 0.5 < R < 1.0
+    assert got[0] == pytest.approx(50.0 * (1.0 - R), abs=1e-9) and got[1] == pytest.approx(50.0)
+    assert search.good_enough(stage, w.params, 4.0, 0.5, True, winter=("grf", R - 0.01))[0]
+    assert not search.good_enough(stage, w.params, 4.0, 0.5, True, winter=("grf", R + 0.01))[0]
+    with pytest.raises(ValueError, match="stride=True"):
+        search.good_enough(stage, w.params, 4.0, 0.5, False, winter=("grf", 0.5))
+    plan = SearchPlan(stages=[4.0], winter_weight=50.0, stride_criterion=True, winter_min=0.9).validate(w)
+    assert plan.winter() == ("grf", 0.9)
+    assert search.stage_score(stage, plan, 0)(P, ev) == pytest.approx(np.asarray(ev.cost) + got)  # J + the term
 
 
 def test_scuff_shaping_adds_the_weight_times_the_scuffs_per_second():
