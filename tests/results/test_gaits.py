@@ -225,21 +225,24 @@ def test_the_hunt_crossley_walker_meets_the_walk_fwd_row_on_the_papers_contact_a
         assert r.fell and r.t_sim < 2.0, (other, r.t_sim)
 
 
-def test_the_scone_start_walker_walks_30_s_on_the_papers_whole_physics():
+def test_the_scone_start_walker_walks_at_the_rows_speed_on_the_papers_whole_physics():
     """walk_fwd_scone (README, 'Gait presets'): continued from walk_fwd_hc by blending its relaxed muscle
-    start into SCONE's. On the paper's contact, activation and start it walks 30 s at 1 ms in the walk class
-    at 1.0 m/s or faster (measured 1.04; the row's 1.20 +- 0.05 is not met), hip, knee and ankle correlate
-    with Winter at least as the paper's did (.90/.89/.79; measured .94/.93/.85), its twins along three
-    probes grow slower per stride than the 30 s bound, and walk_fwd_hc's parameters fall within 2 s here."""
+    start into SCONE's, then searched for the row's speed and Winter's ground force. On the paper's contact,
+    activation and start it walks 30 s at 1 ms (and at 0.5 ms) in the walk class at the Walk Fwd row's
+    1.20 +- 0.05 m/s (measured 1.197); hip, knee and ankle correlate with Winter at least as the paper's did
+    (.90/.89/.79; measured .95/.94/.89; GRF .917 against the paper's .93 is not asserted: not met), its
+    twins along three probes grow slower per stride than the 30 s bound, 6 of the gait test's 8 nudges walk
+    on (the issue's tunability aim), and walk_fwd_hc's parameters fall within 2 s here."""
     from reflexcore import stability
     from reflexcore.physics import PAPER
     p = load_preset("walk_fwd_scone")
     assert p.physics == PAPER and p.objective == TABLE3["walk_fwd"]
-    s = summarize(simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics), p.objective)
-    assert not s["fell"] and s["gait"] == "walk" and s["velocity"] >= 1.0, s
+    s = _thirty_s_at_both_steps("walk_fwd_scone")
+    assert not s["fell"] and s["gait"] == "walk" and abs(s["velocity"] - 1.20) <= 0.05, s
     assert s["R_hip"] >= 0.90 and s["R_knee"] >= 0.89 and s["R_ankle"] >= 0.79, s
     tw = stability.preset_twins(p, 30.0, probes=3)
     assert np.all(tw.growth < stability.growth_bound(30.0, abs(s["stride_duration"]))), tw.growth
+    assert _nudged_survivors("walk_fwd_scone")["walk_fwd_scone"] >= 6
     old = load_preset("walk_fwd_hc")
     r = simulate(old.params, old.qpos_si(), old.qvel_si(), 30.0, physics=PAPER)
     assert r.fell and r.t_sim < 2.0, r.t_sim
