@@ -248,6 +248,28 @@ def test_the_scone_start_walker_walks_at_the_rows_speed_on_the_papers_whole_phys
     assert r.fell and r.t_sim < 2.0, r.t_sim
 
 
+def test_the_scone_start_backward_walker_walks_30_s_on_the_papers_whole_physics():
+    """walk_bkw_scone (README, 'Gait presets'): continued from walk_bkw_hc by blending its relaxed muscle
+    start into SCONE's, then two speed stages. On the paper's contact, activation and start it walks
+    backwards 30 s at 1, 0.5 and 0.25 ms in the walk class at -1.12 m/s or faster (measured -1.14 at 1 ms;
+    the row's -1.20 +- 0.05 is not met), its twins along three probes grow slower per stride than the 30 s
+    bound, at least 4 of the gait test's 8 nudges walk on, and walk_bkw_hc's parameters fall within 2 s here."""
+    from reflexcore import stability
+    from reflexcore.evaluate import evaluate_batch
+    from reflexcore.physics import PAPER
+    p = load_preset("walk_bkw_scone")
+    assert p.physics == PAPER and p.objective == TABLE3["walk_bkw"]
+    s = _thirty_s_at_both_steps("walk_bkw_scone")
+    assert evaluate_batch(p.params[None], p, timestep=0.00025).t_sim[0] >= 30.0 - 1e-6, "falls at 0.25 ms"
+    assert not s["fell"] and s["gait"] == "walk" and s["velocity"] <= -1.12, s
+    tw = stability.preset_twins(p, 30.0, probes=3)
+    assert np.all(tw.growth < stability.growth_bound(30.0, abs(s["stride_duration"]))), tw.growth
+    assert _nudged_survivors("walk_bkw_scone")["walk_bkw_scone"] >= 4
+    old = load_preset("walk_bkw_hc")
+    r = simulate(old.params, old.qpos_si(), old.qvel_si(), 30.0, physics=PAPER)
+    assert r.fell and r.t_sim < 2.0, r.t_sim
+
+
 def test_the_hunt_crossley_backward_walker_walks_30_s_at_three_step_sizes():
     """walk_bkw_hc (README, 'Gait presets'): found on Hunt-Crossley contact and Hyfydy's activation with the
     relaxed muscle start, every candidate of its contact step at 1 and 0.5 ms (--both-steps). It walks 30 s
