@@ -248,26 +248,34 @@ def test_the_scone_start_walker_walks_at_the_rows_speed_on_the_papers_whole_phys
     assert r.fell and r.t_sim < 2.0, r.t_sim
 
 
+def _backward_walker(name: str, physics, v_max: float, nudges: int, parent: str) -> None:
+    """The checks of a backward walker found on the paper's contact: its physics and Walk Bkw's objective; 30 s at
+    1, 0.5 and 0.25 ms, walk class, velocity <= v_max (m/s); twins along three probes growing slower per stride
+    than the 30 s bound; at least `nudges` of the gait test's 8 nudges walking on; `parent`'s parameters
+    falling within 2 s on this physics."""
+    from reflexcore import stability
+    from reflexcore.evaluate import evaluate_batch
+    p = load_preset(name)
+    assert p.physics == physics and p.objective == TABLE3["walk_bkw"]
+    s = _thirty_s_at_both_steps(name)
+    assert evaluate_batch(p.params[None], p, timestep=0.00025).t_sim[0] >= 30.0 - 1e-6, "falls at 0.25 ms"
+    assert not s["fell"] and s["gait"] == "walk" and s["velocity"] <= v_max, s
+    tw = stability.preset_twins(p, 30.0, probes=3)
+    assert np.all(tw.growth < stability.growth_bound(30.0, abs(s["stride_duration"]))), tw.growth
+    assert _nudged_survivors(name)[name] >= nudges
+    old = load_preset(parent)
+    r = simulate(old.params, old.qpos_si(), old.qvel_si(), 30.0, physics=p.physics)
+    assert r.fell and r.t_sim < 2.0, r.t_sim
+
+
 def test_the_scone_start_backward_walker_walks_30_s_on_the_papers_whole_physics():
     """walk_bkw_scone (README, 'Gait presets'): continued from walk_bkw_hc by blending its relaxed muscle
     start into SCONE's, then two speed stages. On the paper's contact, activation and start it walks
     backwards 30 s at 1, 0.5 and 0.25 ms in the walk class at -1.12 m/s or faster (measured -1.14 at 1 ms;
     the row's -1.20 +- 0.05 is not met), its twins along three probes grow slower per stride than the 30 s
     bound, at least 4 of the gait test's 8 nudges walk on, and walk_bkw_hc's parameters fall within 2 s here."""
-    from reflexcore import stability
-    from reflexcore.evaluate import evaluate_batch
     from reflexcore.physics import PAPER
-    p = load_preset("walk_bkw_scone")
-    assert p.physics == PAPER and p.objective == TABLE3["walk_bkw"]
-    s = _thirty_s_at_both_steps("walk_bkw_scone")
-    assert evaluate_batch(p.params[None], p, timestep=0.00025).t_sim[0] >= 30.0 - 1e-6, "falls at 0.25 ms"
-    assert not s["fell"] and s["gait"] == "walk" and s["velocity"] <= -1.12, s
-    tw = stability.preset_twins(p, 30.0, probes=3)
-    assert np.all(tw.growth < stability.growth_bound(30.0, abs(s["stride_duration"]))), tw.growth
-    assert _nudged_survivors("walk_bkw_scone")["walk_bkw_scone"] >= 4
-    old = load_preset("walk_bkw_hc")
-    r = simulate(old.params, old.qpos_si(), old.qvel_si(), 30.0, physics=PAPER)
-    assert r.fell and r.t_sim < 2.0, r.t_sim
+    _backward_walker("walk_bkw_scone", PAPER, -1.12, 4, "walk_bkw_hc")
 
 
 def test_the_hunt_crossley_backward_walker_walks_30_s_at_three_step_sizes():
@@ -276,20 +284,8 @@ def test_the_hunt_crossley_backward_walker_walks_30_s_at_three_step_sizes():
     there at 1, 0.5 and 0.25 ms, backwards in the walk class at -1.05 m/s or faster (measured -1.10; the row's
     -1.20 +- 0.05 is not met), its twins along three probes grow slower per stride than the 30 s bound, and
     at least 5 of the gait test's 8 nudges walk on. walk_bkw's parameters fall within 2 s on this physics."""
-    from reflexcore import stability
-    from reflexcore.evaluate import evaluate_batch
     from reflexcore.physics import Physics
-    p = load_preset("walk_bkw_hc")
-    assert p.physics == Physics("hunt_crossley", "hyfydy", "relaxed") and p.objective == TABLE3["walk_bkw"]
-    s = _thirty_s_at_both_steps("walk_bkw_hc")
-    assert evaluate_batch(p.params[None], p, timestep=0.00025).t_sim[0] >= 30.0 - 1e-6, "falls at 0.25 ms"
-    assert not s["fell"] and s["gait"] == "walk" and s["velocity"] <= -1.05, s
-    tw = stability.preset_twins(p, 30.0, probes=3)
-    assert np.all(tw.growth < stability.growth_bound(30.0, abs(s["stride_duration"]))), tw.growth
-    assert _nudged_survivors("walk_bkw_hc")["walk_bkw_hc"] >= 5
-    old = load_preset("walk_bkw")
-    r = simulate(old.params, old.qpos_si(), old.qvel_si(), 30.0, physics=p.physics)
-    assert r.fell and r.t_sim < 2.0, r.t_sim
+    _backward_walker("walk_bkw_hc", Physics("hunt_crossley", "hyfydy", "relaxed"), -1.05, 5, "walk_bkw")
 
 
 def test_each_run_runs_on_its_own_physics_only():
