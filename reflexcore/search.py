@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -71,7 +72,7 @@ from .names import COORDS, KNEES
 from .objective import PENALTY, cost_terms
 from .optimize import OptimizeSettings, load_checkpoint, optimize
 from .physics import TIMESTEP_RANGE
-from .preset import Preset, keep_earlier, objective_for, save_preset
+from .preset import T_MAX_MAX, Preset, keep_earlier, objective_for, save_preset
 from .simulator import DEFAULT_TIMESTEP, SCUFF_FROM, BatchSimulator, simulate
 from .summary import CURVES, summarize
 from .tunability import winter_r
@@ -368,6 +369,20 @@ def stage_score(stage_preset, a: "SearchPlan", k: int, effort: bool = False):
     return base
 
 
+# allowed ranges (lo, hi, lo excluded) of the plan's numbers that no other check below covers; NaN fails each
+PLAN_RANGES = {
+    "hours": (0.0, 1e4, True),
+    "restart_sigma": (0.0, 2.0, True),
+    "min_sigma": (0.0, 2.0, False),
+    "speed_fraction": (0.0, 100.0, False),
+    "speed_weight": (0.0, 1e4, False),
+    "stage_generations": (1, 10**7, False),
+    "final_generations": (1, 10**7, False),
+    "robust_variants": (0, 1000, False),
+    "early_v_tgt": (-10.0, 10.0, False),
+}
+
+
 @dataclass
 class SearchPlan:
     """How a staged search runs (module doc); times in s, speeds in m/s, noise in parameter units."""
@@ -414,6 +429,17 @@ class SearchPlan:
 
     def validate(self, start: Preset) -> "SearchPlan":
         """ValueError naming the first field that is out of range or would be ignored; return self."""
+        for name, (lo, hi, lo_open) in PLAN_RANGES.items():
+            v = getattr(self, name)
+            if v is not None and not (lo < v <= hi if lo_open else lo <= v <= hi):
+                raise ValueError(f"{name} = {v} out of range {'(' if lo_open else '['}{lo:g}, {hi:g}]")
+        # the CMA-ES settings every stage runs with: their ranges are OptimizeSettings'
+        OptimizeSettings(seed=self.seed, sigma=self.sigma, popsize=self.popsize, workers=self.workers,
+                         window=self.window, timestep=self.timestep).validate()
+        for f in dataclasses.fields(self):  # an infinite weight or a NaN would break the ranking, not fail
+            v = getattr(self, f.name)
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"{f.name} = {v} must be a finite number")
         for name in ("stability_weight", "periodicity_weight", "stability_horizon", "robust_noise",
                      "robust_state_noise", "scuff_weight"):
             if getattr(self, name) < 0:
@@ -447,8 +473,8 @@ class SearchPlan:
         lo, hi = TIMESTEP_RANGE
         if not lo <= self.timestep <= hi:
             raise ValueError(f"timestep = {self.timestep} out of range [{lo:g}, {hi:g}] s")
-        if not self.stages or min(self.stages) <= 0:
-            raise ValueError(f"stages = {self.stages} must be one or more positive t_max (s)")
+        if not self.stages or not all(0 < t <= T_MAX_MAX for t in self.stages):
+            raise ValueError(f"stages = {self.stages} must be one or more t_max in (0, {T_MAX_MAX:g}] s")
         if self.late_speed is not None:
             shortest = min(self.stages)
             if not 0 < self.late_speed < shortest - 2.0:

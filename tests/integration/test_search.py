@@ -90,10 +90,18 @@ def test_several_probes_score_the_worst_direction(hop):
     (dict(winter_min=1.5, stride_criterion=True), "winter_min = 1.5 out of range [-1, 1]"),
     (dict(winter_min=0.9), "winter_min needs stride_criterion"),
     (dict(winter_curve="hip"), "winter_curve needs winter_weight > 0 or winter_min"),
+    (dict(speed_weight=float("nan")), "speed_weight = nan out of range [0, 10000]"),
+    (dict(winter_weight=float("inf")), "winter_weight = inf must be a finite number"),
+    (dict(knee_limit=5.0, knee_weight=float("inf")), "knee_weight = inf must be a finite number"),
+    (dict(sigma=float("nan")), "sigma = nan out of range (0, 2]"),
+    (dict(restart_sigma=0.0), "restart_sigma = 0.0 out of range (0, 2]"),
+    (dict(hours=0.0), "hours = 0.0 out of range (0, 10000]"),
+    (dict(popsize=1), "popsize = 1 out of range [2, 100000]"),
+    (dict(stages=[5.0, float("nan")]), "must be one or more t_max in (0, 600] s"),
 ])
 def test_plan_rejects_options_it_would_ignore(plan, says):
-    """A negative weight or noise, or an option whose companion is off, is refused naming the field,
-    not run as a silently unshaped search."""
+    """A negative weight or noise, a number that is not finite or out of its range, or an option whose
+    companion is off, is refused naming the field, not run as a silently unshaped (or crashing) search."""
     with pytest.raises(ValueError, match=re.escape(says)):
         SearchPlan(**plan).validate(load_preset("hop_fwd"))
 
@@ -113,12 +121,16 @@ def test_plan_refuses_a_late_speed_it_could_not_use(plan, says):
     (["--robust-state-noise", "0.1"], "--robust-state-noise needs --robust-variants > 0"),
     (["--timestep", "0"], "--timestep = 0.0 out of range [1e-05, 0.01] s"),
     (["--winter-min", "0.9"], "--winter-min needs --stride-criterion"),
+    (["--stability-weight", "inf"], "--stability-weight = inf must be a finite number"),
+    (["--speed-fraction", "nan"], "--speed-fraction = nan out of range [0, 100]"),
 ])
-def test_command_line_names_the_options(args, says):
-    """tools/staged_search.py turns a plan's field names into its options in a usage error."""
-    r = subprocess.run([sys.executable, str(ROOT / "tools" / "staged_search.py"), "hop_fwd", "out.toml", *args],
-                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+def test_command_line_names_the_options(args, says, tmp_path):
+    """tools/staged_search.py turns a plan's field names into its options in a one-line usage error, exit 2,
+    and writes nothing."""
+    r = subprocess.run([sys.executable, str(ROOT / "tools" / "staged_search.py"), "hop_fwd", str(tmp_path / "out.toml"),
+                        *args], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert r.returncode == 2 and says in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not any(tmp_path.iterdir())
 
 
 def test_finer_step_scores_the_worse_of_the_two_step_sizes(walk):
