@@ -54,7 +54,7 @@ class AscentSettings:
 
     def __post_init__(self) -> None:
         checks = {"sigma": (1e-6, 0.1), "pairs": (2, 512), "lr": (1e-3, 10.0), "t_end": (1.0, 3600.0),
-                  "v_tol": (0.0, 5.0), "speed_weight": (0.0, 100.0), "seed": (0, 2**31 - 1),
+                  "v_target": (-10.0, 10.0), "v_tol": (0.0, 5.0), "speed_weight": (0.0, 100.0), "seed": (0, 2**31 - 1),
                   "winter_weight": (0.0, 1000.0)}
         for name, (lo, hi) in checks.items():
             v = getattr(self, name)

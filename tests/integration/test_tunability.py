@@ -150,6 +150,8 @@ def test_the_winter_term_adds_each_survivors_r_about_the_survivors_mean():
         AscentSettings(winter_curve="elbow")
     with pytest.raises(ValueError, match=r"winter_weight = -1.0 out of range \[0, 1000\]"):
         AscentSettings(winter_weight=-1.0)
+    with pytest.raises(ValueError, match=r"v_target = nan out of range \[-10, 10\]"):
+        AscentSettings(v_target=float("nan"))  # it would make every draw's score NaN
 
 
 def _pick(*args):
