@@ -71,7 +71,6 @@ from .evaluate import TRACK_DT, evaluate_batch, first_window_after
 from .names import COORDS, KNEES
 from .objective import PENALTY, cost_terms
 from .optimize import OptimizeSettings, load_checkpoint, optimize
-from .physics import TIMESTEP_RANGE
 from .preset import T_MAX_MAX, Preset, keep_earlier, objective_for, save_preset
 from .simulator import DEFAULT_TIMESTEP, SCUFF_FROM, BatchSimulator, simulate
 from .summary import CURVES, summarize
@@ -433,7 +432,7 @@ class SearchPlan:
             v = getattr(self, name)
             if v is not None and not (lo < v <= hi if lo_open else lo <= v <= hi):
                 raise ValueError(f"{name} = {v} out of range {'(' if lo_open else '['}{lo:g}, {hi:g}]")
-        # the CMA-ES settings every stage runs with: their ranges are OptimizeSettings'
+        # the CMA-ES settings every stage runs with (timestep included): their ranges are OptimizeSettings'
         OptimizeSettings(seed=self.seed, sigma=self.sigma, popsize=self.popsize, workers=self.workers,
                          window=self.window, timestep=self.timestep).validate()
         for f in dataclasses.fields(self):  # an infinite weight or a NaN would break the ranking, not fail
@@ -470,9 +469,6 @@ class SearchPlan:
             raise ValueError("winter_curve needs winter_weight > 0 or winter_min")
         if self.robust_aggregate not in ("mean", "max"):
             raise ValueError(f"robust_aggregate = {self.robust_aggregate!r} not in ('mean', 'max')")
-        lo, hi = TIMESTEP_RANGE
-        if not lo <= self.timestep <= hi:
-            raise ValueError(f"timestep = {self.timestep} out of range [{lo:g}, {hi:g}] s")
         if not self.stages or not all(0 < t <= T_MAX_MAX for t in self.stages):
             raise ValueError(f"stages = {self.stages} must be one or more t_max in (0, {T_MAX_MAX:g}] s")
         if self.late_speed is not None:
