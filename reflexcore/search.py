@@ -43,6 +43,11 @@ Winter's `winter_curve` (hip, knee, ankle or grf; gait.max_xcorr over the record
 whole cycle): among survivors the gait nearer the human curve ranks first. winter_min makes R >= it part of
 the criterion (it needs stride_criterion, whose recorded run measures R): the rows ask for R >= the paper's.
 
+stride_weight W with stride_target T* (s) adds W x min(|T - T*| / T*, 1) to the lengthening stages' score, T
+the recorded run's mean stride duration (1 x W without a whole stride): a search that survival alone pulls
+into long slow strides is held near a cadence (the paper's Walk Bkw: 0.69 s). stride_max makes T <= it part
+of the criterion (with stride_criterion, whose recorded run measures T).
+
 timestep sets the simulations' step (s, default 1 ms). both_steps also simulates every candidate at
 half of it and scores the worse run (finer_step), and a stage passes only if it passes at both: on
 Hunt-Crossley contact a search at one step can find a trajectory of that step rather than a gait (a
@@ -74,39 +79,43 @@ from .optimize import OptimizeSettings, load_checkpoint, optimize
 from .preset import T_MAX_MAX, Preset, keep_earlier, objective_for, save_preset
 from .simulator import DEFAULT_TIMESTEP, SCUFF_FROM, BatchSimulator, simulate
 from .summary import CURVES, summarize
-from .tunability import winter_r
+from .tunability import stride_durations, winter_r
 
 
 def good_enough(preset, params, t_max: float, fraction: float, stride: bool = False,
                 knee_limit: float | None = None, timestep: float = DEFAULT_TIMESTEP,
-                winter: tuple[str, float] | None = None) -> tuple[bool, float, float, float]:
+                winter: tuple[str, float] | None = None,
+                stride_max: float | None = None) -> tuple[bool, float, float, float]:
     """(passes, t_sim, velocity, J) of params under the stage objective: survives t_max at speed
     (>= fraction of the target speed for sv = 0, >= fraction m/s in the right direction for sv = +-1).
     The speed is d / t_max, or with `stride` gait.analyze's mean velocity over whole strides (what
     `reflexgait simulate` reports and the gait rows test). With knee_limit (deg) the peak knee angle
     of either leg after the first third of t_max must also be <= knee_limit. With winter = (curve, R_min) the
-    recorded run's R against Winter's curve must be >= R_min (needs stride). timestep: of the simulation (s)."""
+    recorded run's R against Winter's curve must be >= R_min (needs stride); with stride_max (s) its mean
+    stride duration must be <= stride_max (needs stride). timestep: of the simulation (s)."""
     obj = preset.objective
     if stride:  # one recorded run gives both the outcome and the strides
         r = simulate(params, preset.qpos_si(), preset.qvel_si(), t_max, physics=preset.physics, timestep=timestep)
         t_sim, j = float(r.t_sim), float(cost_terms(r.distance, r.t_sim, r.effort, obj)[0])
-        v = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell).mean_velocity
-        v = v if np.isfinite(v) else 0.0
+        g = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell)
+        v = g.mean_velocity if np.isfinite(g.mean_velocity) else 0.0
+        stride_ok = stride_max is None or (np.isfinite(g.stride_duration) and abs(g.stride_duration) <= stride_max)
         late = r.coords[r.time >= t_max / 3][:, list(KNEES)]
         knee = np.degrees(late.max()) if late.size else np.inf
         if winter is not None:
             R = summarize(r, dataclasses.replace(obj, t_max=t_max))[f"R_{winter[0]}"]
             winter_ok = R is not None and R >= winter[1]
     else:
-        if winter is not None:
-            raise ValueError("a Winter criterion needs the recorded run: stride=True")
+        if winter is not None or stride_max is not None:
+            raise ValueError("a Winter or stride-duration criterion needs the recorded run: stride=True")
+        stride_ok = True
         ev = evaluate_batch(params[None, :], preset, nthread=1, timestep=timestep)
         t_sim, v, j = float(ev.t_sim[0]), float(ev.distance[0]) / t_max, float(ev.cost[0])
         late = ev.knee_track[0, first_window_after(t_max / 3):]
         knee = np.degrees(np.nanmax(late)) if np.isfinite(late).any() else np.inf
     sign, need = (np.sign(obj.v_tgt), fraction * abs(obj.v_tgt)) if obj.sv == 0 else (obj.sv, fraction)
     knee_ok = knee_limit is None or knee <= knee_limit
-    ok = t_sim >= t_max - 1e-6 and sign * v >= need and knee_ok and (winter is None or winter_ok)
+    ok = t_sim >= t_max - 1e-6 and sign * v >= need and knee_ok and (winter is None or winter_ok) and stride_ok
     return bool(ok), t_sim, v, j
 
 
@@ -117,11 +126,12 @@ def search_steps(timestep: float, both_steps: bool) -> tuple[float, ...]:
 
 def good_enough_at(steps, preset, params, t_max: float, fraction: float, stride: bool = False,
                    knee_limit: float | None = None,
-                   winter: tuple[str, float] | None = None) -> tuple[bool, float, float, float]:
+                   winter: tuple[str, float] | None = None,
+                   stride_max: float | None = None) -> tuple[bool, float, float, float]:
     """good_enough at every time step of `steps` (s): passes only if it passes at each; the outcome
     reported is the first failing step's (the first step's if all pass), so a log line shows what failed."""
-    results = [good_enough(preset, params, t_max, fraction, stride, knee_limit, timestep=dt, winter=winter)
-               for dt in steps]
+    results = [good_enough(preset, params, t_max, fraction, stride, knee_limit, timestep=dt, winter=winter,
+                           stride_max=stride_max) for dt in steps]
     return next((r for r in results if not r[0]), results[0])
 
 
@@ -183,6 +193,22 @@ def winter_shaped(preset, base_score, weight: float, curve: str, nthread: int, t
     def score(P, ev):
         R = winter_r(preset, np.atleast_2d(P), curve, preset.objective.t_max, timestep=timestep, nthread=nthread)
         return np.asarray(base_score(P, ev), float) + weight * (1.0 - np.clip(np.nan_to_num(R, nan=0.0), 0.0, 1.0))
+    return score
+
+
+def stride_error(duration, target: float) -> np.ndarray:
+    """min(|T - target| / target, 1) of each mean stride duration T (s; its sign ignored), 1 where NaN."""
+    T = np.abs(np.asarray(duration, float))
+    return np.where(np.isfinite(T), np.minimum(np.abs(T - target) / target, 1.0), 1.0)
+
+
+def stride_shaped(preset, base_score, weight: float, target: float, nthread: int,
+                  timestep: float = DEFAULT_TIMESTEP):
+    """A score(P, ev): base_score + weight x stride_error(T, target), T each candidate's mean stride duration
+    (s) over a recorded run of the stage's t_max (tunability.stride_durations). One more simulation each."""
+    def score(P, ev):
+        T = stride_durations(preset, np.atleast_2d(P), preset.objective.t_max, timestep=timestep, nthread=nthread)
+        return np.asarray(base_score(P, ev), float) + weight * stride_error(T, target)
     return score
 
 
@@ -343,7 +369,7 @@ def stage_score(stage_preset, a: "SearchPlan", k: int, effort: bool = False):
         return finer_step(stage_preset, objective_cost, a.timestep, nthread) if a.both_steps else None
     base = speed_shaped(stage_preset.objective, a.speed_weight, a.late_speed, a.steady_speed)
     if (a.robust_variants <= 0 and a.stability_weight <= 0 and a.knee_limit is None and a.scuff_weight == 0
-            and a.winter_weight == 0 and not a.both_steps):
+            and a.winter_weight == 0 and a.stride_weight == 0 and not a.both_steps):
         return base
     if base is None:
         base = objective_cost
@@ -351,10 +377,13 @@ def stage_score(stage_preset, a: "SearchPlan", k: int, effort: bool = False):
         base = knee_shaped(base, a.knee_weight, a.knee_limit)
     if a.scuff_weight > 0:
         base = scuff_shaped(base, a.scuff_weight)
-    if a.winter_weight > 0:
-        base = winter_shaped(stage_preset, base, a.winter_weight, a.winter_curve, nthread, a.timestep)
     if a.both_steps:
         base = finer_step(stage_preset, base, a.timestep, nthread, late_from=a.late_speed)
+    # the recorded-run terms do not depend on ev: added after finer_step, their run is simulated once
+    if a.winter_weight > 0:
+        base = winter_shaped(stage_preset, base, a.winter_weight, a.winter_curve, nthread, a.timestep)
+    if a.stride_weight > 0:
+        base = stride_shaped(stage_preset, base, a.stride_weight, a.stride_target, nthread, a.timestep)
     if a.robust_variants > 0:
         base = robust(stage_preset, base, a.robust_variants, a.robust_noise, seed=1000 + a.seed + k,
                       nthread=nthread, aggregate=a.robust_aggregate, state_noise=a.robust_state_noise,
@@ -379,6 +408,9 @@ PLAN_RANGES = {
     "final_generations": (1, 10**7, False),
     "robust_variants": (0, 1000, False),
     "early_v_tgt": (-10.0, 10.0, False),
+    "stride_weight": (0.0, 1e4, False),
+    "stride_target": (0.0, 5.0, True),
+    "stride_max": (0.0, 5.0, True),
 }
 
 
@@ -421,6 +453,9 @@ class SearchPlan:
     winter_weight: float = 0.0              # score per unit of 1 - R against Winter's winter_curve (winter_shaped)
     winter_curve: str = "grf"               # hip, knee, ankle or grf
     winter_min: float | None = None         # criterion: R >= this (needs stride_criterion)
+    stride_weight: float = 0.0              # score per unit of stride_error (stride_shaped)
+    stride_target: float | None = None      # s: the mean stride duration stride_weight pulls toward
+    stride_max: float | None = None         # s: criterion: mean stride duration <= this (needs stride_criterion)
 
     def winter(self) -> tuple[str, float] | None:
         """(curve, R_min) of the stage criterion, or None without winter_min."""
@@ -467,6 +502,10 @@ class SearchPlan:
             raise ValueError("winter_min needs stride_criterion (R is measured on the recorded run)")
         if self.winter_curve != "grf" and self.winter_weight == 0 and self.winter_min is None:
             raise ValueError("winter_curve needs winter_weight > 0 or winter_min")
+        if (self.stride_weight > 0) != (self.stride_target is not None):
+            raise ValueError("stride_weight and stride_target go together: a weight > 0 pulls toward a target duration")
+        if self.stride_max is not None and not self.stride_criterion:
+            raise ValueError("stride_max needs stride_criterion (the duration is measured on the recorded run)")
         if self.robust_aggregate not in ("mean", "max"):
             raise ValueError(f"robust_aggregate = {self.robust_aggregate!r} not in ('mean', 'max')")
         if not self.stages or not all(0 < t <= T_MAX_MAX for t in self.stages):
@@ -543,7 +582,7 @@ def run_search(start: Preset, out: str | Path, a: SearchPlan, *, work: str | Pat
                 if checked.get("best") != ev["best"]:
                     checked.update(best=ev["best"], result=good_enough_at(steps, _p, np.asarray(ev["best_params"]), _t,
                                                                           a.speed_fraction, a.stride_criterion, a.knee_limit,
-                                                                          a.winter()))
+                                                                          a.winter(), a.stride_max))
                 elif ev["generation"] % 5:
                     return
                 ok, t_sim, v, _ = checked["result"]
@@ -566,7 +605,8 @@ def run_search(start: Preset, out: str | Path, a: SearchPlan, *, work: str | Pat
             else:
                 params, best_j = res.best_params, res.best_cost
             ok, t_sim, v, _ = good_enough_at(steps, stage_preset, params, t_max, a.speed_fraction, a.stride_criterion,
-                                             None if effort else a.knee_limit, None if effort else a.winter())
+                                             None if effort else a.knee_limit, None if effort else a.winter(),
+                                             None if effort else a.stride_max)
             if effort and not ok:  # the full objective may prefer an early fall (no effort counted)
                 log(f"stage {k} (full objective): its best falls or is slow (t_sim {t_sim:.2f} s, v {v:.2f} m/s); "
                     f"keeping the effort-free survivor")

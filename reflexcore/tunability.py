@@ -91,17 +91,32 @@ def survival_score(preset: Preset, X: np.ndarray, s: AscentSettings, nthread: in
     return ev.t_sim / s.t_end - s.speed_weight * penalty, alive, v
 
 
+def recorded_summaries(preset: Preset, X: np.ndarray, t_end: float, *, timestep: float = DEFAULT_TIMESTEP,
+                       nthread: int | None = None) -> list[dict]:
+    """reflexcore.summary's summary of each row of X (N, 71) run t_end seconds from the preset's start."""
+    obj = dataclasses.replace(preset.objective, t_max=t_end)
+    sim = BatchSimulator(len(X), timestep=timestep, nthread=nthread or default_threads(), physics=preset.physics)
+    sim.reset(pathway.clip_vector(X), preset.qpos_si(), preset.qvel_si(), t_end=t_end)
+    sim.run()
+    return [summarize(sim.rollout(i), obj) for i in range(len(X))]
+
+
 def winter_r(preset: Preset, X: np.ndarray, curve: str, t_end: float, *, timestep: float = DEFAULT_TIMESTEP,
              nthread: int | None = None) -> np.ndarray:
     """R of each row of X (N, 71) against Winter's curve (hip, knee, ankle or grf) over t_end seconds from
     the preset's start (reflexcore.summary's measure; NaN where no whole cycle was analysed)."""
     if curve not in CURVES:
         raise ValueError(f"curve = {curve!r} not one of {', '.join(CURVES)}")
-    obj = dataclasses.replace(preset.objective, t_max=t_end)
-    sim = BatchSimulator(len(X), timestep=timestep, nthread=nthread or default_threads(), physics=preset.physics)
-    sim.reset(pathway.clip_vector(X), preset.qpos_si(), preset.qvel_si(), t_end=t_end)
-    sim.run()
-    return np.array([summarize(sim.rollout(i), obj)[f"R_{curve}"] for i in range(len(X))], float)
+    rows = recorded_summaries(preset, X, t_end, timestep=timestep, nthread=nthread)
+    return np.array([s[f"R_{curve}"] for s in rows], float)
+
+
+def stride_durations(preset: Preset, X: np.ndarray, t_end: float, *, timestep: float = DEFAULT_TIMESTEP,
+                     nthread: int | None = None) -> np.ndarray:
+    """Mean stride duration (s) of each row of X over t_end seconds from the preset's start (gait analysis,
+    as `reflexgait simulate` reports it); NaN where no whole stride was analysed."""
+    rows = recorded_summaries(preset, X, t_end, timestep=timestep, nthread=nthread)
+    return np.array([np.nan if s["stride_duration"] is None else s["stride_duration"] for s in rows], float)
 
 
 def antithetic_gradient(f: np.ndarray, eps: np.ndarray) -> np.ndarray:

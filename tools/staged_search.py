@@ -102,6 +102,13 @@ def main(argv=None) -> int:
     ap.add_argument("--winter-curve", choices=CURVES, default="grf", help="the human curve of --winter-weight and --winter-min")
     ap.add_argument("--winter-min", type=float, default=None, metavar="R",
                     help="with --stride-criterion: the stage criterion also asks for R >= this")
+    ap.add_argument("--stride-weight", type=float, default=0.0,
+                    help="lengthening stages add this x min(|T - T*| / T*, 1) to the score, T the recorded run's mean "
+                         "stride duration and T* --stride-target (one more simulation per candidate)")
+    ap.add_argument("--stride-target", type=float, default=None, metavar="S",
+                    help="the mean stride duration (s) --stride-weight pulls toward (the paper's Walk Bkw: 0.69)")
+    ap.add_argument("--stride-max", type=float, default=None, metavar="S",
+                    help="with --stride-criterion: the stage criterion also asks for a mean stride duration <= S")
     add_physics_options(ap, "default: the paper's, hunt_crossley / hyfydy / controller, whatever the preset's")
     a = ap.parse_args(argv)
     try:

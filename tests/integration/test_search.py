@@ -92,6 +92,12 @@ def test_several_probes_score_the_worst_direction(hop):
     (dict(winter_curve="hip"), "winter_curve needs winter_weight > 0 or winter_min"),
     (dict(speed_weight=float("nan")), "speed_weight = nan out of range [0, 10000]"),
     (dict(winter_weight=float("inf")), "winter_weight = inf must be a finite number"),
+    (dict(stride_weight=5.0), "stride_weight and stride_target go together"),
+    (dict(stride_target=0.7), "stride_weight and stride_target go together"),
+    (dict(stride_weight=5.0, stride_target=0.0), "stride_target = 0.0 out of range (0, 5]"),
+    (dict(stride_weight=-1.0, stride_target=0.7), "stride_weight = -1.0 out of range [0, 10000]"),
+    (dict(stride_max=0.9), "stride_max needs stride_criterion"),
+    (dict(stride_max=float("nan"), stride_criterion=True), "stride_max = nan out of range (0, 5]"),
     (dict(knee_limit=5.0, knee_weight=float("inf")), "knee_weight = inf must be a finite number"),
     (dict(sigma=float("nan")), "sigma = nan out of range (0, 2]"),
     (dict(restart_sigma=0.0), "restart_sigma = 0.0 out of range (0, 2]"),
@@ -123,6 +129,7 @@ def test_plan_refuses_a_late_speed_it_could_not_use(plan, says):
     (["--winter-min", "0.9"], "--winter-min needs --stride-criterion"),
     (["--stability-weight", "inf"], "--stability-weight = inf must be a finite number"),
     (["--speed-fraction", "nan"], "--speed-fraction = nan out of range [0, 100]"),
+    (["--stride-weight", "4"], "--stride-weight and --stride-target go together"),
 ])
 def test_command_line_names_the_options(args, says, tmp_path):
     """tools/staged_search.py turns a plan's field names into its options in a one-line usage error, exit 2,
@@ -310,6 +317,34 @@ def test_the_winter_term_and_criterion_use_the_recorded_runs_r(walk):
     plan = SearchPlan(stages=[4.0], winter_weight=50.0, stride_criterion=True, winter_min=0.9).validate(w)
     assert plan.winter() == ("grf", 0.9)
     assert search.stage_score(stage, plan, 0)(P, ev) == pytest.approx(np.asarray(ev.cost) + got)  # J + the term
+
+
+def test_the_stride_term_and_criterion_use_the_recorded_runs_stride_duration(walk):
+    """stride_shaped adds W x min(|T - T*| / T*, 1), T the mean stride duration of a run simulated here on its own
+    (gait.analyze), W for a candidate without a whole stride (the initial mean falls at 0.8 s); the criterion
+    with stride_max just over T passes, just under fails, and without the recorded run it is refused."""
+    from reflexcore import gait
+    from reflexcore.simulator import simulate
+    w = load_preset("walk_fwd_robust")
+    stage = dataclasses.replace(w, objective=dataclasses.replace(w.objective, t_max=4.0, w_act=0.0))
+    P = np.stack([w.params, walk.params])
+    ev = evaluate.evaluate_batch(P, stage, nthread=1)
+    zero = lambda P, ev: np.zeros(len(P))  # noqa: E731
+    r = simulate(w.params, w.qpos_si(), w.qvel_si(), 4.0, physics=w.physics)
+    T = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell).stride_duration
+    assert 0.8 < T < 1.4
+    for target in (0.69, T + 0.2, 3 * T):  # below, above, and capped at 1
+        got = search.stride_shaped(stage, zero, 20.0, target, nthread=1)(P, ev)
+        assert got[0] == pytest.approx(20.0 * min(abs(T - target) / target, 1.0), abs=1e-9)
+        assert got[1] == pytest.approx(20.0)
+    assert search.good_enough(stage, w.params, 4.0, 0.5, True, stride_max=T + 0.01)[0]
+    assert not search.good_enough(stage, w.params, 4.0, 0.5, True, stride_max=T - 0.01)[0]
+    with pytest.raises(ValueError, match="stride=True"):
+        search.good_enough(stage, w.params, 4.0, 0.5, False, stride_max=1.0)
+    plan = SearchPlan(stages=[4.0], stride_weight=20.0, stride_target=0.69, stride_criterion=True,
+                      stride_max=0.9).validate(w)
+    want = np.asarray(ev.cost) + search.stride_shaped(stage, zero, 20.0, 0.69, nthread=1)(P, ev)
+    assert search.stage_score(stage, plan, 0)(P, ev) == pytest.approx(want)  # J + the term
 
 
 def test_scuff_shaping_adds_the_weight_times_the_scuffs_per_second():
