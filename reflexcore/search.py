@@ -40,11 +40,12 @@ knee flexion, as in the paper's Walk Fwd 2.
 
 winter_weight W adds W x (1 - R) to the lengthening stages' score, R the candidate's correlation with
 Winter's `winter_curve` (hip, knee, ankle or grf; gait.max_xcorr over the recorded run's cycles, 0 without a
-whole cycle): among survivors the gait nearer the human curve ranks first. winter_min makes R >= it part of
+whole cycle; with both_steps the worse step's): among survivors the gait nearer the human curve ranks first. winter_min makes R >= it part of
 the criterion (it needs stride_criterion, whose recorded run measures R): the rows ask for R >= the paper's.
 
 stride_weight W with stride_target T* (s) adds W x min(|T - T*| / T*, 1) to the lengthening stages' score, T
-the recorded run's mean stride duration (1 x W without a whole stride): a search that survival alone pulls
+the recorded run's mean stride duration (1 x W without a whole stride; with both_steps the worse step's
+error): a search that survival alone pulls
 into long slow strides is held near a cadence (the paper's Walk Bkw: 0.69 s). stride_max makes T <= it part
 of the criterion (with stride_criterion, whose recorded run measures T).
 
@@ -186,12 +187,14 @@ def knee_shaped(base_score, weight: float, limit_deg: float):
     return score
 
 
-def winter_shaped(preset, base_score, weight: float, curve: str, nthread: int, timestep: float = DEFAULT_TIMESTEP):
+def winter_shaped(preset, base_score, weight: float, curve: str, nthread: int,
+                  steps: tuple[float, ...] = (DEFAULT_TIMESTEP,)):
     """A score(P, ev): base_score + weight x (1 - max(R, 0)), R each candidate's correlation with Winter's
-    `curve` over a recorded run of the stage's t_max (tunability.winter_r; 0 without a whole cycle). It costs
-    one more simulation per candidate. timestep: of that run (s)."""
+    `curve` over a recorded run of the stage's t_max (tunability.winter_r; 0 without a whole cycle), the worse
+    over the time steps `steps` (s): the two steps' trajectories can differ. One more simulation per step."""
     def score(P, ev):
-        R = winter_r(preset, np.atleast_2d(P), curve, preset.objective.t_max, timestep=timestep, nthread=nthread)
+        R = np.min([winter_r(preset, np.atleast_2d(P), curve, preset.objective.t_max, timestep=dt, nthread=nthread)
+                    for dt in steps], axis=0)
         return np.asarray(base_score(P, ev), float) + weight * (1.0 - np.clip(np.nan_to_num(R, nan=0.0), 0.0, 1.0))
     return score
 
@@ -203,12 +206,14 @@ def stride_error(duration, target: float) -> np.ndarray:
 
 
 def stride_shaped(preset, base_score, weight: float, target: float, nthread: int,
-                  timestep: float = DEFAULT_TIMESTEP):
+                  steps: tuple[float, ...] = (DEFAULT_TIMESTEP,)):
     """A score(P, ev): base_score + weight x stride_error(T, target), T each candidate's mean stride duration
-    (s) over a recorded run of the stage's t_max (tunability.stride_durations). One more simulation each."""
+    (s) over a recorded run of the stage's t_max (tunability.stride_durations), the worse error over the
+    time steps `steps` (s). One more simulation per step."""
     def score(P, ev):
-        T = stride_durations(preset, np.atleast_2d(P), preset.objective.t_max, timestep=timestep, nthread=nthread)
-        return np.asarray(base_score(P, ev), float) + weight * stride_error(T, target)
+        err = np.max([stride_error(stride_durations(preset, np.atleast_2d(P), preset.objective.t_max, timestep=dt,
+                                                    nthread=nthread), target) for dt in steps], axis=0)
+        return np.asarray(base_score(P, ev), float) + weight * err
     return score
 
 
@@ -379,11 +384,12 @@ def stage_score(stage_preset, a: "SearchPlan", k: int, effort: bool = False):
         base = scuff_shaped(base, a.scuff_weight)
     if a.both_steps:
         base = finer_step(stage_preset, base, a.timestep, nthread, late_from=a.late_speed)
-    # the recorded-run terms do not depend on ev: added after finer_step, their run is simulated once
+    # the recorded-run terms do not depend on ev: added after finer_step, their runs are simulated once per step
+    steps = search_steps(a.timestep, a.both_steps)
     if a.winter_weight > 0:
-        base = winter_shaped(stage_preset, base, a.winter_weight, a.winter_curve, nthread, a.timestep)
+        base = winter_shaped(stage_preset, base, a.winter_weight, a.winter_curve, nthread, steps)
     if a.stride_weight > 0:
-        base = stride_shaped(stage_preset, base, a.stride_weight, a.stride_target, nthread, a.timestep)
+        base = stride_shaped(stage_preset, base, a.stride_weight, a.stride_target, nthread, steps)
     if a.robust_variants > 0:
         base = robust(stage_preset, base, a.robust_variants, a.robust_noise, seed=1000 + a.seed + k,
                       nthread=nthread, aggregate=a.robust_aggregate, state_noise=a.robust_state_noise,

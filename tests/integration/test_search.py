@@ -310,6 +310,10 @@ def test_the_winter_term_and_criterion_use_the_recorded_runs_r(walk):
     R = summarize(simulate(w.params, w.qpos_si(), w.qvel_si(), 4.0, physics=w.physics), stage.objective)["R_grf"]
     assert 0.5 < R < 1.0
     assert got[0] == pytest.approx(50.0 * (1.0 - R), abs=1e-9) and got[1] == pytest.approx(50.0)
+    R2 = summarize(simulate(w.params, w.qpos_si(), w.qvel_si(), 4.0, physics=w.physics, timestep=0.0005),
+                   stage.objective)["R_grf"]
+    both = search.winter_shaped(stage, zero, 50.0, "grf", nthread=1, steps=(0.001, 0.0005))(P, ev)
+    assert R2 != R and both[0] == pytest.approx(50.0 * (1.0 - min(R, R2)), abs=1e-9)  # the worse step's R
     assert search.good_enough(stage, w.params, 4.0, 0.5, True, winter=("grf", R - 0.01))[0]
     assert not search.good_enough(stage, w.params, 4.0, 0.5, True, winter=("grf", R + 0.01))[0]
     with pytest.raises(ValueError, match="stride=True"):
@@ -321,7 +325,8 @@ def test_the_winter_term_and_criterion_use_the_recorded_runs_r(walk):
 
 def test_the_stride_term_and_criterion_use_the_recorded_runs_stride_duration(walk):
     """stride_shaped adds W x min(|T - T*| / T*, 1), T the mean stride duration of a run simulated here on its own
-    (gait.analyze), W for a candidate without a whole stride (the initial mean falls at 0.8 s); the criterion
+    (gait.analyze), W for a candidate without a whole stride (the initial mean falls at 0.8 s), with two steps the
+    larger of the two runs' errors; the criterion
     with stride_max just over T passes, just under fails, and without the recorded run it is refused."""
     from reflexcore import gait
     from reflexcore.simulator import simulate
@@ -337,6 +342,11 @@ def test_the_stride_term_and_criterion_use_the_recorded_runs_stride_duration(wal
         got = search.stride_shaped(stage, zero, 20.0, target, nthread=1)(P, ev)
         assert got[0] == pytest.approx(20.0 * min(abs(T - target) / target, 1.0), abs=1e-9)
         assert got[1] == pytest.approx(20.0)
+    r2 = simulate(w.params, w.qpos_si(), w.qvel_si(), 4.0, physics=w.physics, timestep=0.0005)
+    T2 = gait.analyze(r2.time, r2.coords, r2.grf, r2.com, r2.body_weight, r2.fell).stride_duration
+    assert T2 != T  # the two steps' trajectories differ: the term takes the worse of them
+    got = search.stride_shaped(stage, zero, 20.0, 0.69, nthread=1, steps=(0.001, 0.0005))(P, ev)
+    assert got[0] == pytest.approx(20.0 * min(max(abs(T - 0.69), abs(T2 - 0.69)) / 0.69, 1.0), abs=1e-9)
     assert search.good_enough(stage, w.params, 4.0, 0.5, True, stride_max=T + 0.01)[0]
     assert not search.good_enough(stage, w.params, 4.0, 0.5, True, stride_max=T - 0.01)[0]
     with pytest.raises(ValueError, match="stride=True"):
