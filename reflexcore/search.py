@@ -80,7 +80,7 @@ from .optimize import OptimizeSettings, load_checkpoint, optimize
 from .preset import T_MAX_MAX, Preset, keep_earlier, objective_for, save_preset
 from .simulator import DEFAULT_TIMESTEP, SCUFF_FROM, BatchSimulator, simulate
 from .summary import CURVES, summarize
-from .tunability import stride_durations, winter_r
+from .tunability import recorded_summaries
 
 
 def good_enough(preset, params, t_max: float, fraction: float, stride: bool = False,
@@ -187,16 +187,28 @@ def knee_shaped(base_score, weight: float, limit_deg: float):
     return score
 
 
-def winter_shaped(preset, base_score, weight: float, curve: str, nthread: int,
-                  steps: tuple[float, ...] = (DEFAULT_TIMESTEP,)):
-    """A score(P, ev): base_score + weight x (1 - max(R, 0)), R each candidate's correlation with Winter's
-    `curve` over a recorded run of the stage's t_max (tunability.winter_r; 0 without a whole cycle), the worse
-    over the time steps `steps` (s): the two steps' trajectories can differ. One more simulation per step."""
+def recorded_shaped(preset, base_score, terms, nthread: int, steps: tuple[float, ...] = (DEFAULT_TIMESTEP,)):
+    """A score(P, ev): base_score plus, for each of `terms` (summaries -> (N,) score units), its worst over the
+    time steps `steps` (s), the summaries those of each candidate's recorded run of the stage's t_max
+    (tunability.recorded_summaries): one more simulation per step serves every term."""
     def score(P, ev):
-        R = np.min([winter_r(preset, np.atleast_2d(P), curve, preset.objective.t_max, timestep=dt, nthread=nthread)
-                    for dt in steps], axis=0)
-        return np.asarray(base_score(P, ev), float) + weight * (1.0 - np.clip(np.nan_to_num(R, nan=0.0), 0.0, 1.0))
+        runs = [recorded_summaries(preset, np.atleast_2d(P), preset.objective.t_max, timestep=dt, nthread=nthread)
+                for dt in steps]
+        extra = sum(np.max([term(rows) for rows in runs], axis=0) for term in terms)
+        return np.asarray(base_score(P, ev), float) + extra
     return score
+
+
+def winter_term(weight: float, curve: str):
+    """summaries -> weight x (1 - max(R, 0)), R each run's correlation with Winter's `curve` (0 without a
+    whole cycle)."""
+    if curve not in CURVES:
+        raise ValueError(f"curve = {curve!r} not one of {', '.join(CURVES)}")
+
+    def term(rows):
+        R = np.array([r[f"R_{curve}"] for r in rows], float)  # None (no whole cycle) -> NaN
+        return weight * (1.0 - np.clip(np.nan_to_num(R, nan=0.0), 0.0, 1.0))
+    return term
 
 
 def stride_error(duration, target: float) -> np.ndarray:
@@ -205,16 +217,22 @@ def stride_error(duration, target: float) -> np.ndarray:
     return np.where(np.isfinite(T), np.minimum(np.abs(T - target) / target, 1.0), 1.0)
 
 
+def stride_term(weight: float, target: float):
+    """summaries -> weight x stride_error(T, target), T each run's mean stride duration (s)."""
+    return lambda rows: weight * stride_error([r["stride_duration"] for r in rows], target)
+
+
+def winter_shaped(preset, base_score, weight: float, curve: str, nthread: int,
+                  steps: tuple[float, ...] = (DEFAULT_TIMESTEP,)):
+    """base_score + winter_term over a recorded run per step of `steps` (s), the worse step's counting: the
+    two steps' trajectories can differ."""
+    return recorded_shaped(preset, base_score, [winter_term(weight, curve)], nthread, steps)
+
+
 def stride_shaped(preset, base_score, weight: float, target: float, nthread: int,
                   steps: tuple[float, ...] = (DEFAULT_TIMESTEP,)):
-    """A score(P, ev): base_score + weight x stride_error(T, target), T each candidate's mean stride duration
-    (s) over a recorded run of the stage's t_max (tunability.stride_durations), the worse error over the
-    time steps `steps` (s). One more simulation per step."""
-    def score(P, ev):
-        err = np.max([stride_error(stride_durations(preset, np.atleast_2d(P), preset.objective.t_max, timestep=dt,
-                                                    nthread=nthread), target) for dt in steps], axis=0)
-        return np.asarray(base_score(P, ev), float) + weight * err
-    return score
+    """base_score + stride_term over a recorded run per step of `steps` (s), the worse step's counting."""
+    return recorded_shaped(preset, base_score, [stride_term(weight, target)], nthread, steps)
 
 
 def scuff_rate(ev) -> np.ndarray:
@@ -384,12 +402,11 @@ def stage_score(stage_preset, a: "SearchPlan", k: int, effort: bool = False):
         base = scuff_shaped(base, a.scuff_weight)
     if a.both_steps:
         base = finer_step(stage_preset, base, a.timestep, nthread, late_from=a.late_speed)
-    # the recorded-run terms do not depend on ev: added after finer_step, their runs are simulated once per step
-    steps = search_steps(a.timestep, a.both_steps)
-    if a.winter_weight > 0:
-        base = winter_shaped(stage_preset, base, a.winter_weight, a.winter_curve, nthread, steps)
-    if a.stride_weight > 0:
-        base = stride_shaped(stage_preset, base, a.stride_weight, a.stride_target, nthread, steps)
+    # the recorded-run terms do not depend on ev: added after finer_step, one run per step serves them all
+    terms = ([winter_term(a.winter_weight, a.winter_curve)] if a.winter_weight > 0 else []) + \
+            ([stride_term(a.stride_weight, a.stride_target)] if a.stride_weight > 0 else [])
+    if terms:
+        base = recorded_shaped(stage_preset, base, terms, nthread, search_steps(a.timestep, a.both_steps))
     if a.robust_variants > 0:
         base = robust(stage_preset, base, a.robust_variants, a.robust_noise, seed=1000 + a.seed + k,
                       nthread=nthread, aggregate=a.robust_aggregate, state_noise=a.robust_state_noise,

@@ -111,14 +111,6 @@ def winter_r(preset: Preset, X: np.ndarray, curve: str, t_end: float, *, timeste
     return np.array([s[f"R_{curve}"] for s in rows], float)
 
 
-def stride_durations(preset: Preset, X: np.ndarray, t_end: float, *, timestep: float = DEFAULT_TIMESTEP,
-                     nthread: int | None = None) -> np.ndarray:
-    """Mean stride duration (s) of each row of X over t_end seconds from the preset's start (gait analysis,
-    as `reflexgait simulate` reports it); NaN where no whole stride was analysed."""
-    rows = recorded_summaries(preset, X, t_end, timestep=timestep, nthread=nthread)
-    return np.array([np.nan if s["stride_duration"] is None else s["stride_duration"] for s in rows], float)
-
-
 def antithetic_gradient(f: np.ndarray, eps: np.ndarray) -> np.ndarray:
     """Ascent direction of E[f(x + sigma eps)] from scores f (2P,) of x + sigma eps_i (first P) and
     x - sigma eps_i (last P), eps (P, n): the standardised scores' antithetic differences times eps,

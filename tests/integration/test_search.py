@@ -355,6 +355,9 @@ def test_the_stride_term_and_criterion_use_the_recorded_runs_stride_duration(wal
                       stride_max=0.9).validate(w)
     want = np.asarray(ev.cost) + search.stride_shaped(stage, zero, 20.0, 0.69, nthread=1)(P, ev)
     assert search.stage_score(stage, plan, 0)(P, ev) == pytest.approx(want)  # J + the term
+    both = SearchPlan(stages=[4.0], stride_weight=20.0, stride_target=0.69, winter_weight=50.0).validate(w)
+    want += search.winter_shaped(stage, zero, 50.0, "grf", nthread=1)(P, ev)  # one recorded run serves both terms
+    assert search.stage_score(stage, both, 0)(P, ev) == pytest.approx(want)
 
 
 def test_scuff_shaping_adds_the_weight_times_the_scuffs_per_second():
