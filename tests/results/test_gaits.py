@@ -278,6 +278,30 @@ def test_the_scone_start_backward_walker_walks_30_s_on_the_papers_whole_physics(
     _backward_walker("walk_bkw_scone", PAPER, -1.12, 4, "walk_bkw_hc")
 
 
+def test_the_fresh_backward_walker_shuffles_on_the_papers_whole_physics_and_takes_every_nudge():
+    """walk_bkw_short (README, 'Gait presets'): found fresh from the shared initial mean on the paper's whole
+    physics. It walks backwards 30 s at 1, 0.5 and 0.25 ms in the walk class, slower than the row (measured
+    -0.79 m/s at 1 ms), in strides far shorter and quicker than walk_bkw_scone's (measured 0.49 m in 0.62 s
+    against 1.80 m in 1.58 s); its twins along three probes grow slower per stride than the 30 s bound; all 8
+    of the gait test's nudges walk on (walk_bkw_scone: 4); and the initial mean's parameters, which its search
+    started from, fall within 2 s from the same start."""
+    from reflexcore import stability
+    from reflexcore.evaluate import evaluate_batch
+    from reflexcore.physics import PAPER
+    p = load_preset("walk_bkw_short")
+    assert p.physics == PAPER and p.objective == TABLE3["walk_bkw"]
+    s = _thirty_s_at_both_steps("walk_bkw_short")
+    assert evaluate_batch(p.params[None], p, timestep=0.00025).t_sim[0] >= 30.0 - 1e-6, "falls at 0.25 ms"
+    assert not s["fell"] and s["gait"] == "walk" and -1.0 < s["velocity"] < -0.7, s
+    assert -0.8 < s["stride_length"] < 0 and 0 < s["stride_duration"] < 0.8, s
+    tw = stability.preset_twins(p, 30.0, probes=3)
+    assert np.all(tw.growth < stability.growth_bound(30.0, abs(s["stride_duration"]))), tw.growth
+    assert _nudged_survivors("walk_bkw_short")["walk_bkw_short"] == 8
+    mean = load_preset("initial_mean").params
+    r = simulate(mean, p.qpos_si(), p.qvel_si(), 30.0, physics=PAPER)
+    assert r.fell and r.t_sim < 2.0, r.t_sim
+
+
 def test_the_hunt_crossley_backward_walker_walks_30_s_at_three_step_sizes():
     """walk_bkw_hc (README, 'Gait presets'): found on Hunt-Crossley contact and Hyfydy's activation with the
     relaxed muscle start, every candidate of its contact step at 1 and 0.5 ms (--both-steps). It walks 30 s
