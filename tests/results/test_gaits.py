@@ -281,7 +281,7 @@ def test_the_scone_start_backward_walker_walks_30_s_on_the_papers_whole_physics(
 def test_the_fresh_backward_walker_shuffles_on_the_papers_whole_physics_and_takes_every_nudge():
     """walk_bkw_short (README, 'Gait presets'): found fresh from the shared initial mean on the paper's whole
     physics. It walks backwards 30 s at 1, 0.5 and 0.25 ms in the walk class, slower than the row (measured
-    -0.79 m/s at 1 ms), in strides far shorter and quicker than walk_bkw_scone's (measured 0.49 m in 0.62 s
+    -0.79 m/s at 1 ms), in strides far shorter and quicker than walk_bkw_scone's (measured 0.49 m in 0.61 s
     against 1.80 m in 1.58 s); its twins along three probes grow slower per stride than the 30 s bound; all 8
     of the gait test's nudges walk on (walk_bkw_scone: 4); and the initial mean's parameters, which its search
     started from, fall within 2 s from the same start."""
