@@ -248,11 +248,12 @@ def test_the_scone_start_walker_walks_at_the_rows_speed_on_the_papers_whole_phys
     assert r.fell and r.t_sim < 2.0, r.t_sim
 
 
-def _backward_walker(name: str, physics, v_max: float, nudges: int, parent: str) -> None:
+def _backward_walker(name: str, physics, v_max: float, nudges: int, parent: str) -> dict:
     """The checks of a backward walker found on the paper's contact: its physics and Walk Bkw's objective; 30 s at
     1, 0.5 and 0.25 ms, walk class, velocity <= v_max (m/s); twins along three probes growing slower per stride
     than the 30 s bound; at least `nudges` of the gait test's 8 nudges walking on; `parent`'s parameters
-    falling within 2 s on this physics."""
+    falling within 2 s on this physics from this preset's start (every backward preset's: the time-reversed
+    Gait10 state). Returns the 30 s summary at 1 ms."""
     from reflexcore import stability
     from reflexcore.evaluate import evaluate_batch
     p = load_preset(name)
@@ -263,9 +264,9 @@ def _backward_walker(name: str, physics, v_max: float, nudges: int, parent: str)
     tw = stability.preset_twins(p, 30.0, probes=3)
     assert np.all(tw.growth < stability.growth_bound(30.0, abs(s["stride_duration"]))), tw.growth
     assert _nudged_survivors(name)[name] >= nudges
-    old = load_preset(parent)
-    r = simulate(old.params, old.qpos_si(), old.qvel_si(), 30.0, physics=p.physics)
+    r = simulate(load_preset(parent).params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics)
     assert r.fell and r.t_sim < 2.0, r.t_sim
+    return s
 
 
 def test_the_scone_start_backward_walker_walks_30_s_on_the_papers_whole_physics():
@@ -285,21 +286,10 @@ def test_the_fresh_backward_walker_shuffles_on_the_papers_whole_physics_and_take
     against 1.80 m in 1.58 s); its twins along three probes grow slower per stride than the 30 s bound; all 8
     of the gait test's nudges walk on (walk_bkw_scone: 4); and the initial mean's parameters, which its search
     started from, fall within 2 s from the same start."""
-    from reflexcore import stability
-    from reflexcore.evaluate import evaluate_batch
     from reflexcore.physics import PAPER
-    p = load_preset("walk_bkw_short")
-    assert p.physics == PAPER and p.objective == TABLE3["walk_bkw"]
-    s = _thirty_s_at_both_steps("walk_bkw_short")
-    assert evaluate_batch(p.params[None], p, timestep=0.00025).t_sim[0] >= 30.0 - 1e-6, "falls at 0.25 ms"
-    assert not s["fell"] and s["gait"] == "walk" and -1.0 < s["velocity"] < -0.7, s
+    s = _backward_walker("walk_bkw_short", PAPER, -0.7, 8, "initial_mean")
+    assert s["velocity"] > -1.0, s
     assert -0.8 < s["stride_length"] < 0 and 0 < s["stride_duration"] < 0.8, s
-    tw = stability.preset_twins(p, 30.0, probes=3)
-    assert np.all(tw.growth < stability.growth_bound(30.0, abs(s["stride_duration"]))), tw.growth
-    assert _nudged_survivors("walk_bkw_short")["walk_bkw_short"] == 8
-    mean = load_preset("initial_mean").params
-    r = simulate(mean, p.qpos_si(), p.qvel_si(), 30.0, physics=PAPER)
-    assert r.fell and r.t_sim < 2.0, r.t_sim
 
 
 def test_the_hunt_crossley_backward_walker_walks_30_s_at_three_step_sizes():
