@@ -255,40 +255,37 @@ def test_the_fresh_forward_walker_meets_the_whole_walk_fwd_row_on_the_papers_who
     measured .908/.908/.866/.943); it also walks 30 s at 0.5 and 0.25 ms, its twins along three probes grow
     slower per stride than the 30 s bound, at least 4 of the gait test's 8 nudges walk on, and the initial mean
     it was searched from falls within 2 s from the same start."""
-    from reflexcore import stability
-    from reflexcore.evaluate import evaluate_batch
     from reflexcore.physics import PAPER
-    p = load_preset("walk_fwd_fresh")
-    assert p.physics == PAPER and p.objective == TABLE3["walk_fwd"]
-    s = _thirty_s_at_both_steps("walk_fwd_fresh")
-    assert evaluate_batch(p.params[None], p, timestep=0.00025).t_sim[0] >= 30.0 - 1e-6, "falls at 0.25 ms"
-    assert not s["fell"] and s["gait"] == "walk" and abs(s["velocity"] - 1.20) <= 0.05, s
+    s = _walker("walk_fwd_fresh", PAPER, "walk_fwd", 4, "initial_mean")
+    assert abs(s["velocity"] - 1.20) <= 0.05, s
     assert s["R_hip"] >= 0.90 and s["R_knee"] >= 0.89 and s["R_ankle"] >= 0.79 and s["R_grf"] >= 0.93, s
-    tw = stability.preset_twins(p, 30.0, probes=3)
-    assert np.all(tw.growth < stability.growth_bound(30.0, abs(s["stride_duration"]))), tw.growth
-    assert _nudged_survivors("walk_fwd_fresh")["walk_fwd_fresh"] >= 4
-    r = simulate(load_preset("initial_mean").params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics)
-    assert r.fell and r.t_sim < 2.0, r.t_sim
 
 
-def _backward_walker(name: str, physics, v_max: float, nudges: int, parent: str) -> dict:
-    """The checks of a backward walker found on the paper's contact: its physics and Walk Bkw's objective; 30 s at
-    1, 0.5 and 0.25 ms, walk class, velocity <= v_max (m/s); twins along three probes growing slower per stride
-    than the 30 s bound; at least `nudges` of the gait test's 8 nudges walking on; `parent`'s parameters
-    falling within 2 s on this physics from this preset's start (every backward preset's: the time-reversed
-    Gait10 state). Returns the 30 s summary at 1 ms."""
+def _walker(name: str, physics, row: str, nudges: int, parent: str) -> dict:
+    """The checks of a walker found on the paper's contact: its physics and `row`'s objective (a TABLE3 key); 30 s
+    at 1, 0.5 and 0.25 ms, walk class; twins along three probes growing slower per stride than the 30 s bound; at
+    least `nudges` of the gait test's 8 nudges walking on; `parent`'s parameters falling within 2 s on this physics
+    from this preset's start. Returns the 30 s summary at 1 ms."""
     from reflexcore import stability
     from reflexcore.evaluate import evaluate_batch
     p = load_preset(name)
-    assert p.physics == physics and p.objective == TABLE3["walk_bkw"]
+    assert p.physics == physics and p.objective == TABLE3[row]
     s = _thirty_s_at_both_steps(name)
     assert evaluate_batch(p.params[None], p, timestep=0.00025).t_sim[0] >= 30.0 - 1e-6, "falls at 0.25 ms"
-    assert not s["fell"] and s["gait"] == "walk" and s["velocity"] <= v_max, s
+    assert not s["fell"] and s["gait"] == "walk", s
     tw = stability.preset_twins(p, 30.0, probes=3)
     assert np.all(tw.growth < stability.growth_bound(30.0, abs(s["stride_duration"]))), tw.growth
     assert _nudged_survivors(name)[name] >= nudges
     r = simulate(load_preset(parent).params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics)
     assert r.fell and r.t_sim < 2.0, r.t_sim
+    return s
+
+
+def _backward_walker(name: str, physics, v_max: float, nudges: int, parent: str) -> dict:
+    """_walker's checks with Walk Bkw's objective (every backward preset's start: the time-reversed Gait10
+    state), and a velocity <= v_max (m/s). Returns the 30 s summary at 1 ms."""
+    s = _walker(name, physics, "walk_bkw", nudges, parent)
+    assert s["velocity"] <= v_max, s
     return s
 
 
