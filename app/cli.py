@@ -106,7 +106,7 @@ def run_simulate(args) -> int:
 # --- bench --------------------------------------------------------------------------------------
 def add_bench(sub) -> None:
     p = sub.add_parser("bench", help="measure simulation speed")
-    p.add_argument("--preset", default="walk_fwd")
+    p.add_argument("--preset", default="walk_fwd_mujoco", help="preset whose parameters and start every contact runs (default walk_fwd_mujoco, the preset the documented numbers were measured with)")
     p.add_argument("--json", metavar="FILE", nargs="?", const="-", help="write one JSON object (to FILE, or stdout)")
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--threads", type=int, default=None, help="batch threads (default: all cores)")

@@ -106,7 +106,7 @@ def interleaved_batch_us(presets: dict[str, Preset], P, timestep: float, steps: 
     return best
 
 
-def run_bench(preset: str | Preset = "walk_fwd", *, timestep: float = DEFAULT_TIMESTEP, batch_size: int = 64,
+def run_bench(preset: str | Preset = "walk_fwd_mujoco", *, timestep: float = DEFAULT_TIMESTEP, batch_size: int = 64,
               threads: int | None = None, steps: int = 400, repeats: int = 5, generation: bool = True,
               contacts=("mujoco", "hunt_crossley"), progress=None) -> dict:
     """Measure and return the benchmark dictionary (see README, 'Benchmark'): one block per contact.

@@ -1,6 +1,6 @@
 """Design the initial states of the five gait presets (Table S2 of the paper is not available).
 
-- walk_fwd: SCONE's InitStateH0918Gait10 walking state (presets/walk_fwd.toml).
+- walk_fwd: SCONE's InitStateH0918Gait10 walking state (the start of every walk_fwd* preset).
 - walk_bkw: the same pose with every velocity reversed: a forward stride played backwards is a
   backward stride (time reversal), so the start already moves the way the gait should.
 - hop_fwd / hop_bkw: both legs in the same pose (in phase) at the apex of a flight phase (see
@@ -50,7 +50,7 @@ def run_state() -> tuple[dict, dict]:
 
 
 def main() -> int:
-    walk = load_preset("walk_fwd")
+    walk = load_preset("walk_fwd_mujoco")  # Gait10; its physics (MuJoCo's) is the designed presets'
     mean = load_preset("initial_mean").params
     designs = {
         "walk_bkw": (dict(walk.init_positions), {k: -v for k, v in walk.init_velocities.items()},

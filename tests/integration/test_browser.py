@@ -24,11 +24,11 @@ pytestmark = pytest.mark.browser
 
 @pytest.fixture(scope="module")
 def presets_dir(tmp_path_factory) -> Path:
-    """walk_fwd plus a second preset (walk_alt) that differs in parameters and initial state."""
+    """walk_fwd_mujoco plus a second preset (walk_alt) that differs in parameters and initial state."""
     d = tmp_path_factory.mktemp("presets")
-    p = load_preset("walk_fwd")
-    (d / "walk_fwd.toml").write_text(dumps_preset(p))
-    alt = dumps_preset(p).replace('name = "walk_fwd"', 'name = "walk_alt"').replace(
+    p = load_preset("walk_fwd_mujoco")
+    (d / "walk_fwd_mujoco.toml").write_text(dumps_preset(p))
+    alt = dumps_preset(p).replace('name = "walk_fwd_mujoco"', 'name = "walk_alt"').replace(
         '"c.GLU" = ', '"c.GLU" = 0.3 #').replace("knee_angle_r = -22.57007", "knee_angle_r = -30.0")
     (d / "walk_alt.toml").write_text(alt)
     return d
@@ -39,7 +39,7 @@ def tuner(presets_dir, tmp_path_factory):
     """The tuner on an in-process server at 127.0.0.1:<free port>, as `reflexgait serve` starts it."""
     from app.ui.server import serve
 
-    server, app = serve(host="127.0.0.1", port=0, preset="walk_fwd", presets_dir=presets_dir,
+    server, app = serve(host="127.0.0.1", port=0, preset="walk_fwd_mujoco", presets_dir=presets_dir,
                         workdir=tmp_path_factory.mktemp("work"))
     app.notes = []
     app.refusals = []
@@ -75,10 +75,10 @@ def page(browser, tuner):
 
 @pytest.fixture()
 def fresh(tuner):
-    """Start each test from walk_fwd, paused at t = 0, with its preview computed."""
+    """Start each test from walk_fwd_mujoco, paused at t = 0, with its preview computed."""
     server, app = tuner
     with app.lock:
-        app.load_preset_name("walk_fwd")
+        app.load_preset_name("walk_fwd_mujoco")
         app.playback.reset()
         app.playback.set_speed(1.0)
         app.panels.speed.value = 1.0
@@ -195,12 +195,12 @@ def test_switching_presets_resets(page, tuner, fresh, screenshots_dir):
     page.get_by_role("option", name="walk_alt").click()
     keep = page.get_by_role("button", name="Keep editing")
     keep.wait_for(timeout=20000)  # asked first: nothing changed yet
-    assert app.state.preset.name == "walk_fwd" and app.state.value("kF.VAS.VAS") == 0.9
+    assert app.state.preset.name == "walk_fwd_mujoco" and app.state.value("kF.VAS.VAS") == 0.9
     assert "would be lost by loading walk_alt" in page.locator("body").inner_text()
     docs_shot(page, "unsaved_changes_asked")
     keep.click()
     wait_for(lambda: keep.count() == 0 or not keep.is_visible(), what="the question to go")
-    assert app.state.preset.name == "walk_fwd" and app.state.value("kF.VAS.VAS") == 0.9
+    assert app.state.preset.name == "walk_fwd_mujoco" and app.state.value("kF.VAS.VAS") == 0.9
     page.get_by_label("Preset").first.click()
     page.get_by_role("option", name="walk_alt").click()
     page.get_by_role("button", name="Discard changes and load walk_alt").click()
@@ -213,30 +213,30 @@ def test_switching_presets_resets(page, tuner, fresh, screenshots_dir):
     wait_for(lambda: "matches preset walk_alt" in page.locator("body").inner_text(), what="marker")
     page.screenshot(path=str(screenshots_dir / "03_preset_switched.png"))
     page.get_by_label("Preset").first.click()
-    page.get_by_role("option", name="walk_fwd").click()
-    wait_for(lambda: app.state.preset.name == "walk_fwd", what="walk_fwd back")
+    page.get_by_role("option", name="walk_fwd_mujoco").click()
+    wait_for(lambda: app.state.preset.name == "walk_fwd_mujoco", what="walk_fwd_mujoco back")
 
 
 def test_choosing_the_loaded_preset_again_resets_to_it(page, tuner, fresh):
-    """With unsaved changes the dropdown reads 'walk_fwd (modified)'; choosing walk_fwd resets
+    """With unsaved changes the dropdown reads 'walk_fwd_mujoco (modified)'; choosing walk_fwd_mujoco resets
     parameters, initial state and objective to the preset, without asking (Undo brings them back)."""
     server, app = tuner
     open_tab(page, "Tune")
-    base = load_preset(presets_dir_of(app) / "walk_fwd.toml")
+    base = load_preset(presets_dir_of(app) / "walk_fwd_mujoco.toml")
     with app.lock:
         app.set_param("kF.VAS.VAS", 0.9)
         app.set_position("knee_angle_r", -35.0)
         app.set_objective("t_max", 12.0)
     dd = page.get_by_label("Preset").first
-    wait_for(lambda: dd.input_value() == "walk_fwd (modified)", what="the dropdown to say modified")
+    wait_for(lambda: dd.input_value() == "walk_fwd_mujoco (modified)", what="the dropdown to say modified")
     dd.click()
-    page.get_by_role("option", name="walk_fwd", exact=True).click()
-    wait_for(lambda: not app.state.dirty, what="the reset to walk_fwd")
-    assert app.state.preset.name == "walk_fwd" and np.array_equal(app.state.params, base.params)
+    page.get_by_role("option", name="walk_fwd_mujoco", exact=True).click()
+    wait_for(lambda: not app.state.dirty, what="the reset to walk_fwd_mujoco")
+    assert app.state.preset.name == "walk_fwd_mujoco" and np.array_equal(app.state.params, base.params)
     assert app.state.positions == base.init_positions and app.state.objective == base.objective
-    wait_for(lambda: dd.input_value() == "walk_fwd", what="the dropdown to show walk_fwd")
+    wait_for(lambda: dd.input_value() == "walk_fwd_mujoco", what="the dropdown to show walk_fwd_mujoco")
     assert not page.get_by_role("button", name="Keep editing").is_visible()  # nothing was asked
-    wait_for(lambda: "matches preset walk_fwd" in page.locator("body").inner_text(), what="the clean marker")
+    wait_for(lambda: "matches preset walk_fwd_mujoco" in page.locator("body").inner_text(), what="the clean marker")
     page.get_by_role("button", name="Undo", exact=True).click()
     wait_for(lambda: app.state.value("kF.VAS.VAS") == 0.9, what="undo of the reset")
     assert app.state.positions["knee_angle_r"] == -35.0 and app.state.objective.t_max == 12.0
@@ -301,7 +301,7 @@ def test_play_pause_and_fall_stops_playback(page, tuner, fresh, screenshots_dir)
     assert server_fps > 0   # playback advances the scene (its rate is reported, not asserted: a shared machine)
     wait_for(lambda: re.search(r"t = 0\.[0-9][1-9] s", page.locator("body").inner_text()), what="time readout")
     page.screenshot(path=str(screenshots_dir / "04_playing.png"))
-    # play to the end: the walk_fwd starting mean falls, playback stops with a message
+    # play to the end: the starting mean falls, playback stops with a message
     type_number(slider_num, 4)
     wait_for(lambda: app.playback.speed == 4.0, what="speed 4x")
     page.get_by_role("button", name="Reset", exact=True).click()
@@ -355,8 +355,8 @@ def test_invalid_websocket_values_refused(page, tuner, fresh, screenshots_dir):
     assert any("not finite" in m for m in msgs)
     assert any("playback speed" in m for m in msgs) and any("preset" in m for m in msgs)
     assert app.state.value(name) == before and np.array_equal(app.state.params, params0)
-    assert app.state.generation == gen0 and app.playback.speed == 1.0 and app.state.preset.name == "walk_fwd"
-    assert app.opt_form.popsize == 16 and app.state.positions["knee_angle_r"] == load_preset("walk_fwd").init_positions[
+    assert app.state.generation == gen0 and app.playback.speed == 1.0 and app.state.preset.name == "walk_fwd_mujoco"
+    assert app.opt_form.popsize == 16 and app.state.positions["knee_angle_r"] == load_preset("walk_fwd_mujoco").init_positions[
         "knee_angle_r"]
     assert app.panels.sliders[name].value == before  # widget put back (for every tab)
     wait_for(lambda: float(slider_thumb(page, app, name).get_attribute("aria-valuenow")) == before,
@@ -376,26 +376,26 @@ def test_import_bad_and_good_preset_export(page, tuner, fresh, tmp_path):
     open_tab(page, "Tune")
     upload = page.locator('input[type="file"]')
     bad = tmp_path / "bad.toml"
-    bad.write_text(dumps_preset(load_preset("walk_fwd")).replace('"c.TA" = ', '"c.TA" = 7.0 #'))
+    bad.write_text(dumps_preset(load_preset("walk_fwd_mujoco")).replace('"c.TA" = ', '"c.TA" = 7.0 #'))
     params0 = app.state.params.copy()
     upload.set_input_files(str(bad))
     wait_for(lambda: page.get_by_text("c.TA = 7 out of range").count() > 0, what="the import refusal")
-    assert np.array_equal(app.state.params, params0) and app.state.preset.name == "walk_fwd"
+    assert np.array_equal(app.state.params, params0) and app.state.preset.name == "walk_fwd_mujoco"
     good = tmp_path / "imported.toml"
-    good.write_text(dumps_preset(load_preset("walk_fwd")).replace('name = "walk_fwd"', 'name = "imported"')
+    good.write_text(dumps_preset(load_preset("walk_fwd_mujoco")).replace('name = "walk_fwd_mujoco"', 'name = "imported"')
                     .replace('"c.TA" = ', '"c.TA" = -0.5 #'))
     upload.set_input_files(str(good))
     wait_for(lambda: app.state.preset.name == "imported", what="the good import")
     assert app.state.value("c.TA") == -0.5 and "imported" in app.preset_names()
     wait_for(lambda: page.get_by_label("Preset").first.input_value() == "imported", what="the dropdown")
     # an imported file named like a shipped preset does not hide the shipped one
-    same = tmp_path / "walk_fwd.toml"
-    same.write_text(dumps_preset(load_preset("walk_fwd")).replace('"c.TA" = ', '"c.TA" = -0.25 #'))
+    same = tmp_path / "walk_fwd_mujoco.toml"
+    same.write_text(dumps_preset(load_preset("walk_fwd_mujoco")).replace('"c.TA" = ', '"c.TA" = -0.25 #'))
     upload.set_input_files(str(same))
-    wait_for(lambda: app.preset_key == "walk_fwd (imported)", what="the second import")
-    assert app.state.value("c.TA") == -0.25 and "walk_fwd" in app.preset_names()
-    app.load_preset_name("walk_fwd")
-    assert app.state.value("c.TA") == load_preset("walk_fwd").params[pathway.PARAM_INDEX["c.TA"]]
+    wait_for(lambda: app.preset_key == "walk_fwd_mujoco (imported)", what="the second import")
+    assert app.state.value("c.TA") == -0.25 and "walk_fwd_mujoco" in app.preset_names()
+    app.load_preset_name("walk_fwd_mujoco")
+    assert app.state.value("c.TA") == load_preset("walk_fwd_mujoco").params[pathway.PARAM_INDEX["c.TA"]]
     app.load_preset_name("imported")
     app.set_param("kF.GAS.GAS", 0.5)
     with page.expect_download() as dl:
@@ -459,7 +459,7 @@ def test_optimisation_runs_and_loads_best(page, tuner, fresh, screenshots_dir):
     page.get_by_role("button", name="Load best into sliders").click()
     best = app.optimizer.best_params()
     wait_for(lambda: np.array_equal(app.state.params, best), 30, "the final best in the state")
-    i = int(np.argmax(np.abs(best - load_preset("walk_fwd").params)))
+    i = int(np.argmax(np.abs(best - load_preset("walk_fwd_mujoco").params)))
     wait_for(lambda: abs(app.panels.sliders[pathway.PARAM_NAMES[i]].value - best[i]) < 1e-12, what="sliders")
     wait_for(lambda: abs(float(slider_thumb(page, app, pathway.PARAM_NAMES[i]).get_attribute("aria-valuenow"))
                          - best[i]) < 1e-3, what="the page's slider")
@@ -704,7 +704,7 @@ def test_push_from_the_page(page, tuner, fresh):
     wait_for(lambda: app.state.push is not None and app.state.push.force == 20.0, what="the small push")
     wait_for(lambda: app.final and app.full is not None and app.full.push_result is not None, 120, "the pushed run")
     res = app.full.push_result
-    if res["fell"]:  # walk_fwd is fragile: 15 N for 0.1 s on the torso already makes it fall 26 s later
+    if res["fell"]:  # walk_fwd_mujoco is fragile: 15 N for 0.1 s on the torso already makes it fall 26 s later
         want = f"Falls at t = {res['t_fall']:.2f} s, {res['after_push_s']:.2f} s after the push started."
     else:
         want = "Recovers" if res["recovery_strides"] is not None else "Survives the push"
@@ -752,7 +752,7 @@ def test_plot_any_channel(page, tuner, fresh):
     docs_shot(page, "plots_any_channel")
     # A/B: pin this run, change a parameter, both drawn
     page.get_by_role("button", name="Pin this run as B (compare)").click()
-    wait_for(lambda: "B (pinned, walk_fwd)" in page.locator("body").inner_text(), what="B pinned")
+    wait_for(lambda: "B (pinned, walk_fwd_mujoco)" in page.locator("body").inner_text(), what="B pinned")
     pinned = app.rollout
     app.set_param("c.GAS", 0.2)
     # the new run's own final record, not the pinned run's (app.final is still True until the restart)

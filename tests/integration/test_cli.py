@@ -43,16 +43,16 @@ def test_simulate_json_summary(simulated):
 
 
 def test_short_run_says_too_short_to_classify_not_stand():
-    """walk_fwd walks, but 3 s leave 2 s after the skipped first third: one stride, no class."""
-    js = json.loads(cli("simulate", "walk_fwd", "--duration", "3", "--json").stdout)
+    """walk_fwd_mujoco walks, but 3 s leave 2 s after the skipped first third: one stride, no class."""
+    js = json.loads(cli("simulate", "walk_fwd_mujoco", "--duration", "3", "--json").stdout)
     assert not js["fell"] and js["velocity"] > 1.0
     assert js["gait"] == "too short to classify" and js["strides_analysed"] < js["strides_needed"] == 2
     assert js["gait_note"].startswith("too short to classify (needs 2 strides")
-    line = cli("simulate", "walk_fwd", "--duration", "3").stdout.splitlines()[0]
+    line = cli("simulate", "walk_fwd_mujoco", "--duration", "3").stdout.splitlines()[0]
     assert "too short to classify" in line and "stand" not in line
     # the duration it suggests is enough: the same preset then classifies as a walk
     n = int(re.search(r"simulate (\d+) s or more", js["gait_note"]).group(1))
-    assert json.loads(cli("simulate", "walk_fwd", "--duration", str(n), "--json").stdout)["gait"] == "walk"
+    assert json.loads(cli("simulate", "walk_fwd_mujoco", "--duration", str(n), "--json").stdout)["gait"] == "walk"
 
 
 def test_simulate_is_deterministic(simulated):
@@ -96,7 +96,7 @@ def test_rrd_has_signals_and_blueprint(simulated):
 @pytest.mark.parametrize("args, needle", [
     (("simulate", "no_such_preset"), "unknown preset"),
     (("simulate", "/nonexistent/file.toml"), "file.toml"),
-    (("simulate", "walk_fwd", "--duration", "-3"), "--duration"),
+    (("simulate", "walk_fwd_mujoco", "--duration", "-3"), "--duration"),
 ])
 def test_bad_input_exits_2_with_one_line(args, needle):
     r = cli(*args, check=False)
@@ -110,10 +110,10 @@ def test_every_entry_point_refuses_the_same_time_steps(step, tmp_path):
     """simulate, bench, optimize and the staged search share reflexcore.physics.TIMESTEP_RANGE: a step
     outside [1e-05, 0.01] s is refused by each in one line naming the option and that range, exit 2."""
     root = pathlib.Path(__file__).resolve().parents[2]
-    runs = [cli("simulate", "walk_fwd", "--timestep", step, check=False),
+    runs = [cli("simulate", "walk_fwd_mujoco", "--timestep", step, check=False),
             cli("bench", "--timestep", step, check=False),
-            cli("optimize", "walk_fwd", "--timestep", step, "--out", str(tmp_path / "o.toml"), check=False),
-            subprocess.run([sys.executable, str(root / "tools" / "staged_search.py"), "walk_fwd", str(tmp_path / "s.toml"),
+            cli("optimize", "walk_fwd_mujoco", "--timestep", step, "--out", str(tmp_path / "o.toml"), check=False),
+            subprocess.run([sys.executable, str(root / "tools" / "staged_search.py"), "walk_fwd_mujoco", str(tmp_path / "s.toml"),
                             "--timestep", step], capture_output=True, text=True, timeout=120, cwd=root)]
     for r in runs:
         line = r.stderr.strip()
@@ -234,11 +234,11 @@ def test_cycle_figure_has_curves_only_when_there_is_a_cycle():
     from reflexcore.summary import summarize
 
     figs = {}
-    for name, dur in (("walk_fwd", 6.0), ("initial_mean", 1.0)):
+    for name, dur in (("walk_fwd_mujoco", 6.0), ("initial_mean", 1.0)):
         p = load_preset(name)
         r = simulate(p.params, p.qpos_si(), p.qvel_si(), dur, physics=p.physics)
         figs[name] = cycle_figure(name, r, summarize(r, objective_for(p, dur)))
-    walk, fall = figs["walk_fwd"], figs["initial_mean"]
+    walk, fall = figs["walk_fwd_mujoco"], figs["initial_mean"]
     assert len(walk.axes) == 8
     assert all(np.isfinite(ln.get_ydata()).all() for ax in walk.axes for ln in ax.get_lines())
     assert len(fall.axes) == 1 and not fall.axes[0].axison and not fall.axes[0].get_lines()

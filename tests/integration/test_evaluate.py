@@ -12,7 +12,7 @@ from reflexcore.preset import load_preset, objective_for
 
 
 def test_concurrent_calls_do_not_share_a_simulator():
-    walk = load_preset("walk_fwd")
+    walk = load_preset("walk_fwd_mujoco")
     rng = np.random.default_rng(5)
     batches = [pathway.clip_vector(walk.params + rng.normal(0, 0.05, (3, walk.params.size))) for _ in range(4)]
     alone = [evaluate.evaluate_batch(P, walk, duration=0.6, nthread=1, late_from=0.3) for P in batches]

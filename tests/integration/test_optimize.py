@@ -708,7 +708,7 @@ def test_late_distance_is_the_com_travel_that_gait_analysis_measures():
     trajectory's (what gait.analyze's velocity is made of); 0 for a candidate that fell before T0; the
     objective's J is unchanged by the extra measurement; a T0 outside (0, t_max) is refused by name."""
     from reflexcore.simulator import simulate
-    w = load_preset("walk_fwd")
+    w = load_preset("walk_fwd_mujoco")
     P = np.stack([w.params, pathway.LOWER])  # the lower bounds fall at 0.39 s
     ev = evaluate.evaluate_batch(P, w, duration=3.0, late_from=1.0, nthread=2)
     plain = evaluate.evaluate_batch(P, w, duration=3.0, nthread=2)

@@ -13,19 +13,21 @@ from reflexcore.preset import PresetError, dumps_preset, load_preset, loads_pres
 
 
 def preset_text(physics_table: str) -> str:
-    text = dumps_preset(load_preset("walk_fwd"))
+    text = dumps_preset(load_preset("walk_fwd_mujoco"))
     start = text.index("[physics]")
     end = text.index("[init.positions]")
     return text[:start] + physics_table + "\n" + text[end:]
 
 
 def test_shipped_presets_name_the_physics_they_were_found_on():
-    assert load_preset("walk_fwd").physics == LEGACY
-    assert "[physics]" in preset_path("walk_fwd").read_text()
+    """walk_fwd was found on the paper's physics, walk_fwd_mujoco on MuJoCo's contact (README, 'Gait presets')."""
+    assert load_preset("walk_fwd_mujoco").physics == LEGACY and load_preset("walk_fwd").physics == PAPER
+    for name in ("walk_fwd_mujoco", "walk_fwd"):
+        assert "[physics]" in preset_path(name).read_text()
 
 
 def test_physics_round_trips_and_defaults():
-    p = dataclasses.replace(load_preset("walk_fwd"), physics=PAPER)
+    p = dataclasses.replace(load_preset("walk_fwd_mujoco"), physics=PAPER)
     q = loads_preset(dumps_preset(p))
     assert q.physics == PAPER and q == p
     no_table = preset_text("")
@@ -63,7 +65,7 @@ def test_physics_object_validates():
 def test_a_mixed_start_round_trips_and_presets_without_it_read_as_before():
     """start_mix is written only where it is not 1 (SCONE's start), so earlier files stay as they are."""
     mixed = Physics(start_mix=0.25)
-    p = dataclasses.replace(load_preset("walk_fwd"), physics=mixed)
+    p = dataclasses.replace(load_preset("walk_fwd_mujoco"), physics=mixed)
     text = dumps_preset(p)
     assert "start_mix = 0.25" in text and loads_preset(text).physics == mixed
     assert "start_mix" not in dumps_preset(dataclasses.replace(p, physics=PAPER)) and "start_mix" not in PAPER.to_dict()
@@ -75,7 +77,7 @@ def test_a_mixed_start_round_trips_and_presets_without_it_read_as_before():
 def test_start_mix_on_the_command_line(tmp_path):
     """--start-mix implies the controller start; out of [0, 1], or with --start relaxed, it is refused (exit 2,
     one line); --start controller alone is SCONE's start unblended."""
-    cmd = [sys.executable, "-m", "app", "simulate", "walk_fwd", "--duration", "0.2", "--json"]
+    cmd = [sys.executable, "-m", "app", "simulate", "walk_fwd_mujoco", "--duration", "0.2", "--json"]
     a = json.loads(subprocess.run(cmd + ["--start-mix", "0.5"], capture_output=True, text=True, check=True).stdout)
     assert a["physics"] == {**LEGACY.to_dict(), "start": "controller", "start_mix": 0.5}
     for bad, msg in ((["--start-mix", "1.2"], "--start-mix: '1.2' out of range [0, 1]"),
@@ -85,7 +87,7 @@ def test_start_mix_on_the_command_line(tmp_path):
 
 
 def test_simulate_reports_and_overrides_the_physics():
-    cmd = [sys.executable, "-m", "app", "simulate", "walk_fwd", "--duration", "0.3", "--json"]
+    cmd = [sys.executable, "-m", "app", "simulate", "walk_fwd_mujoco", "--duration", "0.3", "--json"]
     a = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout)
     b = json.loads(subprocess.run(cmd + ["--contact", "hunt_crossley", "--activation", "hyfydy", "--start", "controller"],
                                   capture_output=True, text=True, check=True).stdout)
@@ -95,7 +97,7 @@ def test_simulate_reports_and_overrides_the_physics():
 
 def test_a_new_search_runs_on_the_papers_physics_unless_told(tmp_path):
     """optimize from a legacy preset writes a preset found on the paper's physics; --contact etc. override."""
-    base = [sys.executable, "-m", "app", "optimize", "walk_fwd", "--generations", "1", "--popsize", "4",
+    base = [sys.executable, "-m", "app", "optimize", "walk_fwd_mujoco", "--generations", "1", "--popsize", "4",
             "--duration", "0.3", "--workers", "1"]
     subprocess.run(base + ["--out", str(tmp_path / "a.toml")], capture_output=True, text=True, check=True)
     a = load_preset(tmp_path / "a.toml")

@@ -206,7 +206,7 @@ def test_speed_shaped_late_speed_ranks_by_the_limit_cycle_speed(walk):
 def test_robust_variants_measure_the_late_speed_too(walk):
     """robust(late_from=T0) hands every perturbed variant's late COM travel to a late-speed score: the
     mean equals the score of each variant evaluated on its own with late_from."""
-    w = load_preset("walk_fwd")  # walks the 3 s, so its late speed counts (t_sim > late_from + 2 s)
+    w = load_preset("walk_fwd_mujoco")  # walks the 3 s, so its late speed counts (t_sim > late_from + 2 s)
     short = dataclasses.replace(w, objective=dataclasses.replace(w.objective, t_max=3.0, w_act=0.0))
     base = search.speed_shaped(short.objective, 4.0, late_from=0.5)
     P = w.params[None]
@@ -278,10 +278,10 @@ def test_knee_excess_is_the_mean_window_excess_over_the_limit():
 
 
 def test_knee_shaping_and_criterion_see_walk_fwds_hyperextended_stance():
-    """walk_fwd bends its knees backwards to about +30 deg in stance: the knee-shaped score adds the
+    """walk_fwd_mujoco bends its knees backwards to about +30 deg in stance: the knee-shaped score adds the
     weight x its excess over a 5 deg limit (over 20 deg on average), and the stage criterion with that
     limit fails it on both measures (recorded run and evaluation), while a 40 deg limit passes it."""
-    w = load_preset("walk_fwd")
+    w = load_preset("walk_fwd_mujoco")
     stage = dataclasses.replace(w, objective=dataclasses.replace(w.objective, t_max=4.0, w_act=0.0))
     ev = evaluate.evaluate_batch(w.params[None], stage, nthread=1)
     ex = search.knee_excess(ev.knee_track, 5.0)[0]

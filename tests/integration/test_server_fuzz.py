@@ -33,7 +33,7 @@ SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.function_scope
 def tuner(tmp_path_factory):
     from app.ui.server import serve
 
-    server, app = serve(host="127.0.0.1", port=0, preset="walk_fwd", workdir=tmp_path_factory.mktemp("work"))
+    server, app = serve(host="127.0.0.1", port=0, preset="walk_fwd_mujoco", workdir=tmp_path_factory.mktemp("work"))
     app.refusals = []
     app.guard.on_refuse = lambda cid, text: app.refusals.append(text)
     with RawClient(f"ws://127.0.0.1:{server.get_port()}") as c:
@@ -134,7 +134,7 @@ def test_fuzz_app_handlers(tuner, capfd):
         "plot_leg": lambda a, b: app.panels.plots.set_leg(a), "plot_muscle": lambda a, b: app.panels.plots.set_shown("GLU", b),
         "reset_target": lambda a, b: app.reset_target(a), "import": lambda a, b: app.import_preset("x.toml", b),
     }
-    names = st.sampled_from(list(pathway.PARAM_NAMES[:5]) + ["knee_angle_r", "Play", "Step", "walk_fwd", "popsize",
+    names = st.sampled_from(list(pathway.PARAM_NAMES[:5]) + ["knee_angle_r", "Play", "Step", "walk_fwd_mujoco", "popsize",
                                                               "sigma", "right", "GLU"]) | VALUES
     refused = []
 

@@ -18,7 +18,7 @@ from ui_client import RawClient, encode, raw_update, wait_for
 def tuner(tmp_path_factory):
     from app.ui.server import serve
 
-    server, app = serve(host="127.0.0.1", port=0, preset="walk_fwd", workdir=tmp_path_factory.mktemp("work"))
+    server, app = serve(host="127.0.0.1", port=0, preset="walk_fwd_mujoco", workdir=tmp_path_factory.mktemp("work"))
     app.refusals = []
     inner = app.guard.on_refuse
 
@@ -148,18 +148,18 @@ def test_upload_over_limit_refused_before_buffering(tuner, client):
 def test_upload_within_limit_imports(tuner, client):
     server, app = tuner
     uuid = app.panels.import_btn._impl.uuid
-    text = dumps_preset(load_preset("walk_fwd")).replace('name = "walk_fwd"', 'name = "wire_import"').encode()
+    text = dumps_preset(load_preset("walk_fwd_mujoco")).replace('name = "walk_fwd_mujoco"', 'name = "wire_import"').encode()
     client.send(_start_upload(uuid, "t-ok", len(text), 1, name="wire_import.toml"))
     client.send(_part(uuid, "t-ok", 0, text))
     wait_for(lambda: app.state.preset.name == "wire_import", what="the upload to import")
     assert "wire_import" in app.library.names() and app.guard.transfers_in_flight() == 0
-    app.load_preset_name("walk_fwd")
+    app.load_preset_name("walk_fwd_mujoco")
 
 
 def test_imported_presets_are_bounded():
     from app.ui.server import PresetLibrary
 
-    p = load_preset("walk_fwd")
+    p = load_preset("walk_fwd_mujoco")
     lib = PresetLibrary(max_imported=5)
     import dataclasses
     keys = [lib.add(dataclasses.replace(p, name=f"imp{k}"), keep="imp0") for k in range(12)]

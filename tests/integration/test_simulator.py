@@ -178,10 +178,10 @@ def test_a_mixed_start_blends_the_relaxed_and_the_controller_activations(preset)
 
 
 def test_controller_start_converges_with_the_step():
-    """The first 0.1 s from SCONE's start (walk_fwd, paper's physics) at 1 ms against 0.25 ms: no impulsive start."""
+    """The first 0.1 s from SCONE's start (walk_fwd_mujoco, paper's physics) at 1 ms against 0.25 ms: no impulsive start."""
     from reflexcore.names import TRANSLATIONAL
     from reflexcore.physics import PAPER
-    p = load_preset("walk_fwd")
+    p = load_preset("walk_fwd_mujoco")
     runs = [simulate(p.params, p.qpos_si(), p.qvel_si(), 0.1, timestep=dt, physics=PAPER, record_dt=0.005)
             for dt in (0.001, 0.00025)]
     ang = [i for i, c in enumerate(COORDS) if c not in TRANSLATIONAL]

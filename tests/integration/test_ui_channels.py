@@ -15,7 +15,7 @@ from reflexcore.preset import load_preset
 def rollout():
     from reflexcore.simulator import simulate
 
-    p = load_preset("walk_fwd")
+    p = load_preset("walk_fwd_mujoco")
     return simulate(p.params, p.qpos_si(), p.qvel_si(), 1.0)
 
 

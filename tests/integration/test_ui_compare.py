@@ -13,7 +13,7 @@ from reflexcore.preset import load_preset
 def runs():
     from reflexcore.simulator import simulate
 
-    p = load_preset("walk_fwd")
+    p = load_preset("walk_fwd_mujoco")
     a = simulate(p.params, p.qpos_si(), p.qvel_si(), 3.0)
     x = np.array(p.params, float)
     x[0] = 0.0  # another c.GLU: a different run B

@@ -11,7 +11,7 @@ from reflexcore.preset import load_preset
 def walk():
     from reflexcore.simulator import simulate
 
-    p = load_preset("walk_fwd")
+    p = load_preset("walk_fwd_mujoco")
     r = simulate(p.params, p.qpos_si(), p.qvel_si(), 8.0)
     return p, r
 
@@ -37,14 +37,14 @@ def test_no_cycle_no_chart():
     from app.ui.cycle_view import cycle_data
     from reflexcore.simulator import simulate
 
-    p = load_preset("walk_fwd")
+    p = load_preset("walk_fwd_mujoco")
     r = simulate(p.params, p.qpos_si(), p.qvel_si(), 0.8)  # shorter than the analysis' skip
     assert cycle_data(r) is None
 
 
 @pytest.mark.parametrize("name, duration, words", [
     ("initial_mean", 5.0, "it falls at t = 0.8"),   # falls before a cycle
-    ("walk_fwd", 3.0, "too short to classify"),     # walks, but too short to have two strikes analysed
+    ("walk_fwd_mujoco", 3.0, "too short to classify"),     # walks, but too short to have two strikes analysed
 ])
 def test_no_cycle_reason_is_the_reports(name, duration, words):
     """The page and `reflexgait report` say why there is no cycle with one line, built from the

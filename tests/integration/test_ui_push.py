@@ -1,5 +1,5 @@
 """Push perturbation from the page (app.ui.push, app.ui.sim): validation, the recovery measure on
-synthetic heel strikes, and real simulations of walk_fwd with and without a push."""
+synthetic heel strikes, and real simulations of walk_fwd_mujoco with and without a push."""
 from __future__ import annotations
 
 import threading
@@ -63,7 +63,7 @@ def _run(snap, horizon):
 
 
 def test_push_resimulates_from_its_start():
-    st = TunerState(load_preset("walk_fwd"))
+    st = TunerState(load_preset("walk_fwd_mujoco"))
     st.objective = TS.objective_for_choice(TS.OWN_OBJECTIVE, st.objective, 4.0)
     base = _run(st.snapshot(), 4.0)
     st.set_push(Push("torso", 0.0, 0.0, 1.0, 0.2))

@@ -1,4 +1,4 @@
-"""The robustness readout (app.ui.robustness): bisection of the largest push walk_fwd survives, on
+"""The robustness readout (app.ui.robustness): bisection of the largest push walk_fwd_mujoco survives, on
 real simulations, checked by simulating just below and just above the answer."""
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from reflexcore.preset import load_preset
 def base():
     from reflexcore.simulator import simulate
 
-    st = TunerState(load_preset("walk_fwd"))
+    st = TunerState(load_preset("walk_fwd_mujoco"))
     snap = st.snapshot()
     ro = simulate(snap.params, snap.coords, snap.velocities, 8.0)
     return snap, ro

@@ -37,7 +37,7 @@ def rss_mib(pid: int | str = "self") -> float:
 def test_soak(tmp_path):
     from app.ui.server import serve
 
-    server, app = serve(host="127.0.0.1", port=0, preset="walk_fwd", workdir=tmp_path / "work", opt_workers=1)
+    server, app = serve(host="127.0.0.1", port=0, preset="walk_fwd_mujoco", workdir=tmp_path / "work", opt_workers=1)
     stop = threading.Event()
     sent = [0, 0, 0]
     errors: list[str] = []

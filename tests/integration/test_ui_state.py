@@ -22,7 +22,7 @@ from reflexcore.preset import dumps_preset, load_preset, loads_preset
 
 @pytest.fixture()
 def preset():
-    return load_preset("walk_fwd")
+    return load_preset("walk_fwd_mujoco")
 
 
 @pytest.fixture()
@@ -165,7 +165,7 @@ def test_import_bad_preset_text_refused(st, preset):
         "this is = not [ toml",
         good.replace('"kL.GLU.GLU" = ', '"kL.GLU.GLU" = -1.0 #'),
         good.replace("knee_angle_r = -22.57007", "knee_angle_r = 50.0"),
-        good.replace('name = "walk_fwd"', 'name = "bad name!"'),
+        good.replace('name = "walk_fwd_mujoco"', 'name = "bad name!"'),
         good.replace("[params]", "[params]\n\"kL.XX.YY\" = 0.0"),
         b"\xff\xfe\x00binary",
         b"x" * (V.MAX_PRESET_BYTES + 1),
@@ -182,7 +182,7 @@ def test_import_bad_preset_text_refused(st, preset):
 
 
 def test_import_good_preset_and_export_round_trip(st, preset):
-    text = dumps_preset(preset).replace('name = "walk_fwd"', 'name = "other"').replace(
+    text = dumps_preset(preset).replace('name = "walk_fwd_mujoco"', 'name = "other"').replace(
         '"c.GLU" = ', '"c.GLU" = 0.25 #')
     p = st.import_text(text.encode(), source="other.toml")
     assert p.name == "other" and st.preset.name == "other" and not st.dirty
@@ -415,14 +415,14 @@ def test_optimizer_controller(monkeypatch, tmp_path, st):
     st.set_params(best)
     c.note_loaded(best)
     assert c.start(st.current_preset(), form) == ck
-    assert np.array_equal(_FakeJob.instances[-1].preset.params, load_preset("walk_fwd").params)
+    assert np.array_equal(_FakeJob.instances[-1].preset.params, load_preset("walk_fwd_mujoco").params)
     c.stop()
     # best loaded but the initial state edited: a new run, from the sliders (the best)
     st.set_velocity("pelvis_tx", 1.1)
     assert c.start(st.current_preset(), form) != ck
     assert np.array_equal(_FakeJob.instances[-1].preset.params, best)
     c.stop()
-    st.set_velocity("pelvis_tx", load_preset("walk_fwd").init_velocities["pelvis_tx"])
+    st.set_velocity("pelvis_tx", load_preset("walk_fwd_mujoco").init_velocities["pelvis_tx"])
     # sliders edited by hand, or another seed: a new run from the sliders
     st.set_param("c.GLU", 0.42)
     assert c.start(st.current_preset(), form) != ck

@@ -14,7 +14,7 @@ from reflexcore.preset import loads_preset, load_preset
 
 @pytest.fixture()
 def st():
-    return TunerState(load_preset("walk_fwd"))
+    return TunerState(load_preset("walk_fwd_mujoco"))
 
 
 def test_undo_redo_params_positions_objective(st):
@@ -27,9 +27,9 @@ def test_undo_redo_params_positions_objective(st):
     assert st.diff().params == ["c.GLU"] and st.diff().positions == ["knee_angle_r"] and st.diff().objective == ["w_act"]
     g = st.generation
     st.undo()
-    assert st.objective.w_act == load_preset("walk_fwd").objective.w_act and st.generation > g
+    assert st.objective.w_act == load_preset("walk_fwd_mujoco").objective.w_act and st.generation > g
     st.undo()
-    assert st.positions["knee_angle_r"] == load_preset("walk_fwd").init_positions["knee_angle_r"]
+    assert st.positions["knee_angle_r"] == load_preset("walk_fwd_mujoco").init_positions["knee_angle_r"]
     st.undo()
     assert st.value("c.GLU") == p0 and not st.dirty
     st.redo()
@@ -65,7 +65,7 @@ def test_reset_all_is_undoable(st):
 
 def test_changes_table_lists_both_values(st):
     assert st.changes_markdown() == ""
-    base = load_preset("walk_fwd")
+    base = load_preset("walk_fwd_mujoco")
     st.set_param("kF.SOL.SOL", 1.7)
     st.set_velocity("pelvis_tx", 1.3)
     st.set_objective("t_max", 12.0)
@@ -96,7 +96,7 @@ def test_export_gets_a_fresh_description_and_provenance(st):
     st.set_param("c.GLU", 0.3)
     st.set_objective("w_act", 10.0)
     p = loads_preset(st.export_text("my_walk"))
-    assert p.name == "my_walk" and p.meta["tuned_from"] == "walk_fwd"
+    assert p.name == "my_walk" and p.meta["tuned_from"] == "walk_fwd_mujoco"
     assert p.meta["changed"] == ["c.GLU", "objective.w_act"]
-    assert p.description.startswith("my_walk: tuned in the browser from walk_fwd")
-    assert p.description != load_preset("walk_fwd").description and p.objective.w_act == 10.0
+    assert p.description.startswith("my_walk: tuned in the browser from walk_fwd_mujoco")
+    assert p.description != load_preset("walk_fwd_mujoco").description and p.objective.w_act == 10.0

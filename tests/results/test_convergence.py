@@ -44,9 +44,9 @@ def test_error_shrinks_with_the_step():
 
 
 def paper_differences(dt: float, span: float = 0.5):
-    """walk_fwd's parameters on the paper's physics (Hunt-Crossley, Hyfydy, SCONE start) at dt and dt/4:
+    """walk_fwd_mujoco's parameters on the paper's physics (Hunt-Crossley, Hyfydy, SCONE start) at dt and dt/4:
     max joint-angle (deg) and muscle-force (F_max) differences over the first `span` s."""
-    p = load_preset("walk_fwd")
+    p = load_preset("walk_fwd_mujoco")
     runs = [simulate(p.params, p.qpos_si(), p.qvel_si(), span, timestep=h, physics=PAPER) for h in (dt, dt / 4)]
     n = min(len(r.time) for r in runs)
     assert all(r.status == "done" for r in runs)

@@ -22,7 +22,7 @@ from reflexcore.summary import summarize
 
 def test_the_engine_is_the_build_the_presets_were_tuned_on():
     """The presets are chaotic trajectories tuned on one MuJoCo build (pyproject's pin): under 4.1.0
-    walk_fwd goes 1.28 m/s, out of its row (README, 'Gait presets'). Say so plainly, not as a gait failure."""
+    walk_fwd_mujoco goes 1.28 m/s, out of its row (README, 'Gait presets'). Say so plainly, not as a gait failure."""
     import re
     from pathlib import Path
 
@@ -107,7 +107,7 @@ def _nudged_survivors(*names: str) -> dict:
 @pytest.fixture(scope="module")
 def nudged_survivors():
     """_nudged_survivors of the three forward walkers, computed once for their tests."""
-    return _nudged_survivors("walk_fwd", "walk_fwd_robust", "walk_fwd_tunable")
+    return _nudged_survivors("walk_fwd_mujoco", "walk_fwd_robust", "walk_fwd_tunable")
 
 
 def _thirty_s_at_both_steps(name: str) -> dict:
@@ -118,12 +118,12 @@ def _thirty_s_at_both_steps(name: str) -> dict:
     return summarize(simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics), p.objective)
 
 
-def test_walk_fwd_robust_walks_and_outlasts_walk_fwd_under_perturbations(nudged_survivors):
+def test_walk_fwd_robust_walks_and_outlasts_walk_fwd_mujoco_under_perturbations(nudged_survivors):
     """walk_fwd_robust walks 30 s, also at dt 0.5 ms, and more of 8 fixed 0.001-noise copies of it keep
-    walking for 30 s than of walk_fwd (README, 'Gait presets')."""
+    walking for 30 s than of walk_fwd_mujoco, which it was refined from (README, 'Gait presets')."""
     s = _thirty_s_at_both_steps("walk_fwd_robust")
     assert not s["fell"] and s["gait"] == "walk" and 1.0 < s["velocity"] < 1.3
-    assert nudged_survivors["walk_fwd_robust"] > nudged_survivors["walk_fwd"], nudged_survivors
+    assert nudged_survivors["walk_fwd_robust"] > nudged_survivors["walk_fwd_mujoco"], nudged_survivors
 
 
 def test_walk_fwd_tunable_keeps_walking_after_most_nudges(nudged_survivors):
@@ -248,15 +248,15 @@ def test_the_scone_start_walker_walks_at_the_rows_speed_on_the_papers_whole_phys
     assert r.fell and r.t_sim < 2.0, r.t_sim
 
 
-def test_the_fresh_forward_walker_meets_the_whole_walk_fwd_row_on_the_papers_whole_physics():
-    """walk_fwd_fresh (README, 'Gait presets'): found fresh from the shared initial mean on the paper's contact,
+def test_walk_fwd_meets_the_whole_walk_fwd_row_on_the_papers_whole_physics():
+    """walk_fwd (README, 'Gait presets'): found fresh from the shared initial mean on the paper's contact,
     activation and start. It walks 30 s at 1 ms in the walk class at the Walk Fwd row's 1.20 +- 0.05 m/s
     (measured 1.232), with all four curves correlating with Winter at least as the paper's did (.90/.89/.79/.93;
     measured .908/.908/.866/.943); it also walks 30 s at 0.5 and 0.25 ms, its twins along three probes grow
     slower per stride than the 30 s bound, at least 4 of the gait test's 8 nudges walk on, and the initial mean
     it was searched from falls within 2 s from the same start."""
     from reflexcore.physics import PAPER
-    s = _walker("walk_fwd_fresh", PAPER, "walk_fwd", 4, "initial_mean")
+    s = _walker("walk_fwd", PAPER, "walk_fwd", 4, "initial_mean")
     assert abs(s["velocity"] - 1.20) <= 0.05, s
     assert s["R_hip"] >= 0.90 and s["R_knee"] >= 0.89 and s["R_ankle"] >= 0.79 and s["R_grf"] >= 0.93, s
 

@@ -69,28 +69,28 @@ def test_perturbed_start_adds_si_velocities_and_start_basin_is_deterministic():
 
 
 def test_the_shipped_walker_settles_from_perturbed_starts_and_the_hop_does_not():
-    """README: from initial velocities perturbed by 0.01 (m/s, rad/s), walk_fwd walks on for 5 s from most
+    """README: from initial velocities perturbed by 0.01 (m/s, rad/s), walk_fwd_mujoco walks on for 5 s from most
     starts, hop_fwd (6.23 s from its exact start) falls from every one within 3.5 s: its survival
     is tied to one trajectory."""
-    walk, hop = load_preset("walk_fwd"), load_preset("hop_fwd")
+    walk, hop = load_preset("walk_fwd_mujoco"), load_preset("hop_fwd")
     w = stability.start_basin(walk, walk.params, 0.01, n=6, t_end=5.0)
     h = stability.start_basin(hop, hop.params, 0.01, n=6, t_end=5.0)
     assert np.sum(w >= 5.0) >= 4, w
     assert np.all(h < 3.5), h
 
 
-def test_walk_fwd_robust_keeps_walking_from_twin_starts_and_walk_fwd_does_not():
+def test_walk_fwd_robust_keeps_walking_from_twin_starts_and_walk_fwd_mujoco_does_not():
     """README: twins 2e-4 rad/s apart along 6 probe directions (seeds 0-5). All of walk_fwd_robust's walk the
-    full 30 s; walk_fwd's first twin falls before 30 s in most directions (5 of 6 measured, at 6.7-27.5 s),
-    so walk_fwd's 30 s is a tuned trajectory and walk_fwd_robust the one that settles."""
+    full 30 s; walk_fwd_mujoco's first twin falls before 30 s in most directions (5 of 6 measured, at 6.7-27.5 s),
+    so walk_fwd_mujoco's 30 s is a tuned trajectory and walk_fwd_robust the one that settles."""
     out = {}
-    for name in ("walk_fwd_robust", "walk_fwd"):
+    for name in ("walk_fwd_robust", "walk_fwd_mujoco"):
         p = load_preset(name)
         P = np.repeat(p.params[None], 6, axis=0)
         out[name] = stability.twin_growth(BatchSimulator(12, nthread=2), P, p.qpos_si(), p.qvel_si(), 30.0,
                                           seed=np.arange(6)).survival
     assert np.all(out["walk_fwd_robust"] >= 30.0 - 1e-6), out
-    assert np.sum(out["walk_fwd"] < 30.0) >= 4, out
+    assert np.sum(out["walk_fwd_mujoco"] < 30.0) >= 4, out
 
 
 def test_the_backward_walker_settles_from_most_perturbed_starts_and_is_not_a_time_step_artefact():

@@ -146,7 +146,7 @@ def test_sliding_body_decelerates_by_the_friction_law():
 @pytest.mark.parametrize("dt", [0.0005, 0.001, 0.002])
 def test_full_model_on_paper_physics_is_stable(dt):
     """The full model on the paper's physics, every step recorded: no divergence, GRF free of step chatter."""
-    p = load_preset("walk_fwd")
+    p = load_preset("walk_fwd_mujoco")
     sim = BatchSimulator(1, timestep=dt, nthread=1, physics=PAPER)
     sim.reset(p.params, p.qpos_si(), p.qvel_si(), t_end=1.0, record_dt=dt)
     sim.run()
@@ -167,7 +167,7 @@ def test_full_model_on_paper_physics_is_stable(dt):
 
 def test_momentum_without_gravity_is_conserved_on_paper_physics():
     """Muscles and limits are internal: with no gravity, above the floor, the COM moves uniformly."""
-    p = load_preset("walk_fwd")
+    p = load_preset("walk_fwd_mujoco")
     m = load_model()
     m.opt.gravity[:] = 0
     sim = BatchSimulator(1, nthread=1, model=m, physics=PAPER)
