@@ -261,6 +261,26 @@ def test_walk_fwd_meets_the_whole_walk_fwd_row_on_the_papers_whole_physics():
     assert s["R_hip"] >= 0.90 and s["R_knee"] >= 0.89 and s["R_ankle"] >= 0.79 and s["R_grf"] >= 0.93, s
 
 
+def test_walk_fwd_tunable_paper_keeps_the_row_and_takes_more_nudges_than_walk_fwd():
+    """walk_fwd_tunable_paper (README, 'Results'): walk_fwd climbed for survival under parameter noise of 0.001,
+    then blended back 0.25 of the way. On the paper's physics it keeps the whole Walk Fwd row (measured 1.242 m/s,
+    R .909/.908/.867/.942), walks 30 s at 0.5 and 0.25 ms too, and of the gait test's 8 nudges at least 6 walk on
+    (measured 7), more than of walk_fwd's (4). Its twins along three probes walk 30 s (their growth per stride is
+    not asserted: two of three part to 0.1-0.2 within three strides, so none is measured)."""
+    from reflexcore import stability
+    from reflexcore.evaluate import evaluate_batch
+    from reflexcore.physics import PAPER
+    p = load_preset("walk_fwd_tunable_paper")
+    assert p.physics == PAPER and p.objective == TABLE3["walk_fwd"]
+    s = _thirty_s_at_both_steps("walk_fwd_tunable_paper")
+    assert evaluate_batch(p.params[None], p, timestep=0.00025).t_sim[0] >= 30.0 - 1e-6, "falls at 0.25 ms"
+    assert not s["fell"] and s["gait"] == "walk" and abs(s["velocity"] - 1.20) <= 0.05, s
+    assert s["R_hip"] >= 0.90 and s["R_knee"] >= 0.89 and s["R_ankle"] >= 0.79 and s["R_grf"] >= 0.93, s
+    alive = _nudged_survivors("walk_fwd_tunable_paper", "walk_fwd")
+    assert alive["walk_fwd_tunable_paper"] >= 6 and alive["walk_fwd_tunable_paper"] > alive["walk_fwd"], alive
+    assert np.all(stability.preset_twins(p, 30.0, probes=3).survival >= 30.0 - 1e-6)
+
+
 def _walker(name: str, physics, row: str, nudges: int, parent: str) -> dict:
     """The checks of a walker found on the paper's contact: its physics and `row`'s objective (a TABLE3 key); 30 s
     at 1, 0.5 and 0.25 ms, walk class; twins along three probes growing slower per stride than the 30 s bound; at
