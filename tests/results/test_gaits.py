@@ -266,7 +266,8 @@ def test_walk_fwd_tunable_paper_keeps_the_row_and_takes_more_nudges_than_walk_fw
     then blended back 0.25 of the way. On the paper's physics it keeps the whole Walk Fwd row (measured 1.242 m/s,
     R .909/.908/.867/.942), walks 30 s at 0.5 and 0.25 ms too, and of the gait test's 8 nudges at least 6 walk on
     (measured 7), more than of walk_fwd's (4). Its twins along three probes walk 30 s (their growth per stride is
-    not asserted: two of three part to 0.1-0.2 within three strides, so none is measured)."""
+    not asserted: along two of three probes the twins jump past the linear regime's cap within three strides, so none
+    is measured there)."""
     from reflexcore import stability
     from reflexcore.evaluate import evaluate_batch
     from reflexcore.physics import PAPER
