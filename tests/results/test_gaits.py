@@ -8,6 +8,8 @@ the table, the README and this list agree.
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -76,15 +78,19 @@ ROWS = {
 REACHED = {"walk_fwd", "walk_bkw", "run"}  # presets that meet their row today (README, 'Gait presets')
 
 
+@functools.cache
+def _thirty_s(name: str) -> dict:
+    """summarize() of the preset's 30 s run (every Table 3 objective's t_max) at the product's time step on its
+    own physics (as `simulate --json`); computed once per preset for all the tests of this module."""
+    p = load_preset(name)
+    return summarize(simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics), p.objective)
+
+
 @pytest.fixture(scope="module")
 def thirty_seconds():
-    """summarize() of each preset's full 30 s run at the product's time step (as `simulate --json`)."""
-    out = {}
-    for name in ROWS:
-        p = load_preset(name)
-        r = simulate(p.params, p.qpos_si(), p.qvel_si(), p.objective.t_max, physics=p.physics)
-        out[name] = summarize(r, p.objective)
-    return out
+    """_thirty_s of each row's preset."""
+    assert all(TABLE3[name].t_max == 30.0 for name in ROWS)
+    return {name: _thirty_s(name) for name in ROWS}
 
 
 @pytest.mark.parametrize("name", [n if n in REACHED else pytest.param(
@@ -97,11 +103,18 @@ def test_preset_meets_its_row(name, thirty_seconds):
     assert s["gait"] == klass, f"{name}: gait class {s['gait']!r}, expected {klass!r}"
 
 
-def _nudged_survivors(*names: str) -> dict:
+@functools.cache
+def _survivors(name: str) -> int:
     """How many of the gait test's 8 draws of 0.001 noise on all 71 parameters (RandomState(0), clipped)
-    keep each preset going 30 s (reflexcore.tunability.noise_survival, seed 0)."""
+    keep the preset going 30 s (reflexcore.tunability.noise_survival, seed 0); computed once per preset."""
     from reflexcore.tunability import noise_survival
-    return {n: int(noise_survival(p, p.params, 0.001, [0]).sum()) for n, p in ((n, load_preset(n)) for n in names)}
+    p = load_preset(name)
+    return int(noise_survival(p, p.params, 0.001, [0]).sum())
+
+
+def _nudged_survivors(*names: str) -> dict:
+    """_survivors of each preset, by name."""
+    return {n: _survivors(n) for n in names}
 
 
 @pytest.fixture(scope="module")
@@ -115,7 +128,7 @@ def _thirty_s_at_both_steps(name: str) -> dict:
     from reflexcore.evaluate import evaluate_batch
     p = load_preset(name)
     assert evaluate_batch(p.params[None], p, timestep=0.0005).t_sim[0] >= 30.0 - 1e-6, f"{name} falls at 0.5 ms"
-    return summarize(simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics), p.objective)
+    return _thirty_s(name)
 
 
 def test_walk_fwd_robust_walks_and_outlasts_walk_fwd_mujoco_under_perturbations(nudged_survivors):
@@ -212,14 +225,9 @@ def test_the_hunt_crossley_walker_meets_the_walk_fwd_row_on_the_papers_contact_a
     strides; measured 1.185), also at dt 0.5 and 0.25 ms, and all four curves correlate with Winter at least
     as the paper's did (.90/.89/.79/.93; measured .901/.919/.931/.944). With SCONE's start, and on MuJoCo's
     contact, its parameters fall within 2 s."""
-    from reflexcore.evaluate import evaluate_batch
     from reflexcore.physics import Physics
     p = load_preset("walk_fwd_hc")
-    assert p.physics == Physics("hunt_crossley", "hyfydy", "relaxed") and p.objective == TABLE3["walk_fwd"]
-    s = _thirty_s_at_both_steps("walk_fwd_hc")
-    assert evaluate_batch(p.params[None], p, timestep=0.00025).t_sim[0] >= 30.0 - 1e-6, "falls at 0.25 ms"
-    assert not s["fell"] and s["gait"] == "walk" and abs(s["velocity"] - 1.20) <= 0.05, s
-    assert s["R_hip"] >= 0.90 and s["R_knee"] >= 0.89 and s["R_ankle"] >= 0.79 and s["R_grf"] >= 0.93, s
+    _meets_the_walk_fwd_row(_at_three_steps("walk_fwd_hc", Physics("hunt_crossley", "hyfydy", "relaxed"), "walk_fwd"))
     for other in (Physics("hunt_crossley", "hyfydy", "controller"), Physics("mujoco", "hyfydy", "relaxed")):
         r = simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=other)
         assert r.fell and r.t_sim < 2.0, (other, r.t_sim)
@@ -256,9 +264,7 @@ def test_walk_fwd_meets_the_whole_walk_fwd_row_on_the_papers_whole_physics():
     slower per stride than the 30 s bound, at least 4 of the gait test's 8 nudges walk on, and the initial mean
     it was searched from falls within 2 s from the same start."""
     from reflexcore.physics import PAPER
-    s = _walker("walk_fwd", PAPER, "walk_fwd", 4, "initial_mean")
-    assert abs(s["velocity"] - 1.20) <= 0.05, s
-    assert s["R_hip"] >= 0.90 and s["R_knee"] >= 0.89 and s["R_ankle"] >= 0.79 and s["R_grf"] >= 0.93, s
+    _meets_the_walk_fwd_row(_walker("walk_fwd", PAPER, "walk_fwd", 4, "initial_mean"))
 
 
 def test_walk_fwd_tunable_paper_keeps_the_row_and_takes_more_nudges_than_walk_fwd():
@@ -269,17 +275,31 @@ def test_walk_fwd_tunable_paper_keeps_the_row_and_takes_more_nudges_than_walk_fw
     not asserted: along two of three probes the twins jump past the linear regime's cap within three strides, so none
     is measured there)."""
     from reflexcore import stability
-    from reflexcore.evaluate import evaluate_batch
     from reflexcore.physics import PAPER
-    p = load_preset("walk_fwd_tunable_paper")
-    assert p.physics == PAPER and p.objective == TABLE3["walk_fwd"]
-    s = _thirty_s_at_both_steps("walk_fwd_tunable_paper")
-    assert evaluate_batch(p.params[None], p, timestep=0.00025).t_sim[0] >= 30.0 - 1e-6, "falls at 0.25 ms"
-    assert not s["fell"] and s["gait"] == "walk" and abs(s["velocity"] - 1.20) <= 0.05, s
-    assert s["R_hip"] >= 0.90 and s["R_knee"] >= 0.89 and s["R_ankle"] >= 0.79 and s["R_grf"] >= 0.93, s
+    _meets_the_walk_fwd_row(_at_three_steps("walk_fwd_tunable_paper", PAPER, "walk_fwd"))
     alive = _nudged_survivors("walk_fwd_tunable_paper", "walk_fwd")
     assert alive["walk_fwd_tunable_paper"] >= 6 and alive["walk_fwd_tunable_paper"] > alive["walk_fwd"], alive
-    assert np.all(stability.preset_twins(p, 30.0, probes=3).survival >= 30.0 - 1e-6)
+    twins = stability.preset_twins(load_preset("walk_fwd_tunable_paper"), 30.0, probes=3)
+    assert np.all(twins.survival >= 30.0 - 1e-6), twins.survival
+
+
+def _meets_the_walk_fwd_row(s: dict) -> None:
+    """The Walk Fwd row beyond no fall and walk class: 1.20 +- 0.05 m/s over whole strides, and hip, knee, ankle
+    and GRF correlating with Winter at least as the paper's did (.90/.89/.79/.93)."""
+    assert abs(s["velocity"] - 1.20) <= 0.05, s
+    assert s["R_hip"] >= 0.90 and s["R_knee"] >= 0.89 and s["R_ankle"] >= 0.79 and s["R_grf"] >= 0.93, s
+
+
+def _at_three_steps(name: str, physics, row: str) -> dict:
+    """The preset is on `physics` with `row`'s objective (a TABLE3 key) and walks 30 s in the walk class at 1 ms,
+    also lasting 30 s at 0.5 and 0.25 ms. Returns the 30 s summary at 1 ms."""
+    from reflexcore.evaluate import evaluate_batch
+    p = load_preset(name)
+    assert p.physics == physics and p.objective == TABLE3[row]
+    s = _thirty_s_at_both_steps(name)
+    assert evaluate_batch(p.params[None], p, timestep=0.00025).t_sim[0] >= 30.0 - 1e-6, "falls at 0.25 ms"
+    assert not s["fell"] and s["gait"] == "walk", s
+    return s
 
 
 def _walker(name: str, physics, row: str, nudges: int, parent: str) -> dict:
@@ -288,12 +308,8 @@ def _walker(name: str, physics, row: str, nudges: int, parent: str) -> dict:
     least `nudges` of the gait test's 8 nudges walking on; `parent`'s parameters falling within 2 s on this physics
     from this preset's start. Returns the 30 s summary at 1 ms."""
     from reflexcore import stability
-    from reflexcore.evaluate import evaluate_batch
     p = load_preset(name)
-    assert p.physics == physics and p.objective == TABLE3[row]
-    s = _thirty_s_at_both_steps(name)
-    assert evaluate_batch(p.params[None], p, timestep=0.00025).t_sim[0] >= 30.0 - 1e-6, "falls at 0.25 ms"
-    assert not s["fell"] and s["gait"] == "walk", s
+    s = _at_three_steps(name, physics, row)
     tw = stability.preset_twins(p, 30.0, probes=3)
     assert np.all(tw.growth < stability.growth_bound(30.0, abs(s["stride_duration"]))), tw.growth
     assert _nudged_survivors(name)[name] >= nudges
