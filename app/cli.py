@@ -106,7 +106,8 @@ def run_simulate(args) -> int:
 # --- bench --------------------------------------------------------------------------------------
 def add_bench(sub) -> None:
     p = sub.add_parser("bench", help="measure simulation speed")
-    p.add_argument("--preset", default="walk_fwd_mujoco", help="preset whose parameters and start every contact runs (default walk_fwd_mujoco, the preset the documented numbers were measured with)")
+    p.add_argument("--preset", default=None, help="preset whose parameters and start every contact runs "
+                   "(default: reflexcore.bench.BENCH_PRESET, the one docs/benchmarks.md was measured with)")
     p.add_argument("--json", metavar="FILE", nargs="?", const="-", help="write one JSON object (to FILE, or stdout)")
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--threads", type=int, default=None, help="batch threads (default: all cores)")
@@ -121,7 +122,7 @@ def add_bench(sub) -> None:
 
 
 def run_bench(args) -> int:
-    from reflexcore.bench import run_bench as bench
+    from reflexcore.bench import BENCH_PRESET, run_bench as bench
     from reflexcore.simulator import DEFAULT_TIMESTEP
 
     for name, v, lo in (("--batch-size", args.batch_size, 1), ("--steps", args.steps, 10), ("--repeats", args.repeats, 1)):
@@ -131,7 +132,8 @@ def run_bench(args) -> int:
         raise CliError(f"--threads = {args.threads} must be >= 1")
     if args.json and args.json != "-":
         check_output("--json", args.json, force=args.force)
-    res = bench(args.preset, timestep=args.timestep or DEFAULT_TIMESTEP, batch_size=args.batch_size,
+    preset = BENCH_PRESET if args.preset is None else args.preset
+    res = bench(preset, timestep=args.timestep or DEFAULT_TIMESTEP, batch_size=args.batch_size,
                 threads=args.threads, steps=args.steps, repeats=args.repeats, generation=not args.no_generation,
                 contacts=("mujoco", "hunt_crossley") if args.contact == "both" else (args.contact,),
                 progress=lambda m: print(f"bench: {m} ...", file=sys.stderr))

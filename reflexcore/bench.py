@@ -15,6 +15,8 @@ from .physics import LEGACY, PAPER, Physics
 from .preset import Preset, load_preset
 from .simulator import DEFAULT_TIMESTEP, BatchSimulator, default_threads
 
+BENCH_PRESET = "walk_fwd_mujoco"  # whose parameters and start every contact runs: docs/benchmarks.md's numbers
+
 
 def _perturbed(params: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
     """n copies of params with small in-bound perturbations (distinct but similar simulations)."""
@@ -106,7 +108,7 @@ def interleaved_batch_us(presets: dict[str, Preset], P, timestep: float, steps: 
     return best
 
 
-def run_bench(preset: str | Preset = "walk_fwd_mujoco", *, timestep: float = DEFAULT_TIMESTEP, batch_size: int = 64,
+def run_bench(preset: str | Preset = BENCH_PRESET, *, timestep: float = DEFAULT_TIMESTEP, batch_size: int = 64,
               threads: int | None = None, steps: int = 400, repeats: int = 5, generation: bool = True,
               contacts=("mujoco", "hunt_crossley"), progress=None) -> dict:
     """Measure and return the benchmark dictionary (see README, 'Benchmark'): one block per contact.
