@@ -349,6 +349,24 @@ def test_the_fresh_backward_walker_shuffles_on_the_papers_whole_physics_and_take
     assert -0.8 < s["stride_length"] < 0 and 0 < s["stride_duration"] < 0.8, s
 
 
+def test_the_fresh_backward_walker_at_the_rows_speed_lasts_30_s_at_two_steps_and_takes_most_nudges():
+    """walk_bkw_fresh (README, 'Gait presets'; a search in progress): found fresh from the shared initial mean on
+    the paper's whole physics with walk_fwd's recipe. It walks backwards 30 s at 1 and 0.5 ms at the Walk Bkw
+    row's speed or faster (measured -1.26 m/s over whole strides at 1 ms), in strides between walk_bkw_short's
+    and walk_bkw_scone's and near the paper's 0.83 m in 0.69 s (measured 0.93 m in 0.73 s), and at least 6 of
+    the gait test's 8 nudges walk on (measured 7); the initial mean's parameters, which its search started
+    from, fall within 2 s from the same start. Its class (irregular: some flight, a limp) is not the row's."""
+    from reflexcore.physics import PAPER
+    p = load_preset("walk_bkw_fresh")
+    assert p.physics == PAPER and p.objective == TABLE3["walk_bkw"]
+    s = _thirty_s_at_both_steps("walk_bkw_fresh")
+    assert not s["fell"] and s["velocity"] <= -1.2, s
+    assert -1.2 < s["stride_length"] < -0.6 and 0.6 < s["stride_duration"] < 0.9, s
+    assert _survivors("walk_bkw_fresh") >= 6
+    r = simulate(load_preset("initial_mean").params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics)
+    assert r.fell and r.t_sim < 2.0, r.t_sim
+
+
 def test_the_hunt_crossley_backward_walker_walks_30_s_at_three_step_sizes():
     """walk_bkw_hc (README, 'Gait presets'): found on Hunt-Crossley contact and Hyfydy's activation with the
     relaxed muscle start, every candidate of its contact step at 1 and 0.5 ms (--both-steps). It walks 30 s
