@@ -197,8 +197,7 @@ def test_run_robust_is_the_most_robust_run(run_twins, run_nudged):
     gait test's 8 draws of 0.001 parameter noise at least 6 run on 30 s (measured 8), at least as many as of
     run's, which was climbed from it towards the row."""
     from reflexcore.physics import PAPER
-    p = load_preset("run_robust")
-    assert p.physics == PAPER and p.objective == TABLE3["run"]
+    _found_on("run_robust", PAPER, "run")
     s = _thirty_s_at_both_steps("run_robust")
     assert not s["fell"] and s["gait"] == "run" and 2.9 < s["velocity"] < 3.0, s
     assert np.all(run_twins["run_robust"].survival >= 30.0 - 1e-6), run_twins["run_robust"].survival
@@ -210,9 +209,8 @@ def test_the_paper_physics_walker_is_what_its_description_says():
     more than 6 s near the target speed before it falls (not yet a gait), and on MuJoCo's contact
     its parameters fall sooner."""
     from reflexcore.physics import LEGACY, PAPER
-    p = load_preset("walk_fwd_paper")
-    assert p.physics == PAPER and p.objective == TABLE3["walk_fwd"]
-    s = summarize(simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics), p.objective)
+    p = _found_on("walk_fwd_paper", PAPER, "walk_fwd")
+    s = _thirty_s("walk_fwd_paper")
     assert s["fell"] and 6.0 < s["t_sim"] < 30.0, s["t_sim"]
     assert 1.0 < s["v_mean_objective"] < 1.4, s["v_mean_objective"]
     legacy = simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=LEGACY)
@@ -243,8 +241,7 @@ def test_the_scone_start_walker_walks_at_the_rows_speed_on_the_papers_whole_phys
     on (the issue's tunability aim), and walk_fwd_hc's parameters fall within 2 s here."""
     from reflexcore import stability
     from reflexcore.physics import PAPER
-    p = load_preset("walk_fwd_scone")
-    assert p.physics == PAPER and p.objective == TABLE3["walk_fwd"]
+    p = _found_on("walk_fwd_scone", PAPER, "walk_fwd")
     s = _thirty_s_at_both_steps("walk_fwd_scone")
     assert not s["fell"] and s["gait"] == "walk" and abs(s["velocity"] - 1.20) <= 0.05, s
     assert s["R_hip"] >= 0.90 and s["R_knee"] >= 0.89 and s["R_ankle"] >= 0.79, s
@@ -290,12 +287,24 @@ def _meets_the_walk_fwd_row(s: dict) -> None:
     assert s["R_hip"] >= 0.90 and s["R_knee"] >= 0.89 and s["R_ankle"] >= 0.79 and s["R_grf"] >= 0.93, s
 
 
+def _found_on(name: str, physics, row: str):
+    """The preset, after asserting it is on `physics` with `row`'s objective (a TABLE3 key)."""
+    p = load_preset(name)
+    assert p.physics == physics and p.objective == TABLE3[row]
+    return p
+
+
+def _parent_falls(p, parent: str) -> None:
+    """`parent`'s parameters fall within 2 s from p's start on p's physics."""
+    r = simulate(load_preset(parent).params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics)
+    assert r.fell and r.t_sim < 2.0, r.t_sim
+
+
 def _at_three_steps(name: str, physics, row: str) -> dict:
     """The preset is on `physics` with `row`'s objective (a TABLE3 key) and walks 30 s in the walk class at 1 ms,
     also lasting 30 s at 0.5 and 0.25 ms. Returns the 30 s summary at 1 ms."""
     from reflexcore.evaluate import evaluate_batch
-    p = load_preset(name)
-    assert p.physics == physics and p.objective == TABLE3[row]
+    p = _found_on(name, physics, row)
     s = _thirty_s_at_both_steps(name)
     assert evaluate_batch(p.params[None], p, timestep=0.00025).t_sim[0] >= 30.0 - 1e-6, "falls at 0.25 ms"
     assert not s["fell"] and s["gait"] == "walk", s
@@ -313,8 +322,7 @@ def _walker(name: str, physics, row: str, nudges: int, parent: str) -> dict:
     tw = stability.preset_twins(p, 30.0, probes=3)
     assert np.all(tw.growth < stability.growth_bound(30.0, abs(s["stride_duration"]))), tw.growth
     assert _nudged_survivors(name)[name] >= nudges
-    r = simulate(load_preset(parent).params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics)
-    assert r.fell and r.t_sim < 2.0, r.t_sim
+    _parent_falls(p, parent)
     return s
 
 
@@ -357,14 +365,12 @@ def test_the_fresh_backward_walker_at_the_rows_speed_lasts_30_s_at_two_steps_and
     the gait test's 8 nudges walk on (measured 7); the initial mean's parameters, which its search started
     from, fall within 2 s from the same start. Its class (irregular: some flight, a limp) is not the row's."""
     from reflexcore.physics import PAPER
-    p = load_preset("walk_bkw_fresh")
-    assert p.physics == PAPER and p.objective == TABLE3["walk_bkw"]
+    p = _found_on("walk_bkw_fresh", PAPER, "walk_bkw")
     s = _thirty_s_at_both_steps("walk_bkw_fresh")
     assert not s["fell"] and s["velocity"] <= -1.2, s
     assert -1.2 < s["stride_length"] < -0.6 and 0.6 < s["stride_duration"] < 0.9, s
     assert _survivors("walk_bkw_fresh") >= 6
-    r = simulate(load_preset("initial_mean").params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics)
-    assert r.fell and r.t_sim < 2.0, r.t_sim
+    _parent_falls(p, "initial_mean")
 
 
 def test_the_hunt_crossley_backward_walker_walks_30_s_at_three_step_sizes():
