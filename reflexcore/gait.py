@@ -193,6 +193,30 @@ def classify(fell: bool, n_strides: int, velocity: float, phase: float, double_s
     return "irregular"
 
 
+CLASSES = ("walk", "hop", "run")  # the gait classes a search can aim for (class_error)
+
+
+def class_error(target: str, phase, flight, double_support) -> np.ndarray:
+    """How far each gait (arrays of phase 0..1, flight and double support as cycle fractions) is from
+    the centre of class `target` (classify's thresholds), 0 there, up to 3; 3 where a measure is NaN
+    (no whole stride). Phase: |phase - 0.5| / 0.5 for walk and run (0 alternating, 1 in-phase), its
+    distance from in-phase / 0.5 for hop. Flight: walk min(flight / 2 FLIGHT_MIN, 1), hop and run
+    max(1 - flight / 2 FLIGHT_MIN, 0). Double support: walk 1 without any, run min(ds / 2
+    DOUBLE_SUPPORT_RUN_MAX, 1). A search ranks by it where a class has to be reached, not only a speed."""
+    if target not in CLASSES:
+        raise ValueError(f"class target = {target!r} not one of {', '.join(CLASSES)}")
+    ph, fl, ds = (np.asarray(x, float) for x in (phase, flight, double_support))
+    off = np.abs(ph - 0.5) / 0.5
+    e = 1.0 - off if target == "hop" else off
+    if target == "walk":
+        e = e + np.minimum(fl / (2 * FLIGHT_MIN), 1.0) + (ds <= 0.0)
+    else:
+        e = e + np.maximum(1.0 - fl / (2 * FLIGHT_MIN), 0.0)
+        if target == "run":
+            e = e + np.minimum(ds / (2 * DOUBLE_SUPPORT_RUN_MAX), 1.0)
+    return np.where(np.isfinite(ph) & np.isfinite(fl) & np.isfinite(ds), e, 3.0)
+
+
 def analyze(time, coords, grf, com, body_weight: float, fell: bool, *,
             threshold_bw: float = CONTACT_THRESHOLD_BW, t_skip: float | None = None) -> GaitSummary:
     """Summarise a trajectory: contacts, strides, velocity, duty factor, double support, flight,

@@ -49,6 +49,12 @@ error): a search that survival alone pulls
 into long slow strides is held near a cadence (the paper's Walk Bkw: 0.69 s). stride_max makes T <= it part
 of the criterion (with stride_criterion, whose recorded run measures T).
 
+class_weight W with class_target C (walk, hop or run) adds W x gait.class_error(C) of the recorded run (its
+phase, flight and double support; with both_steps the worse step's) to the lengthening stages' score:
+a backward walker at the row's speed with flight phases and a limp (phase 0.36) is then pushed towards
+the walk class, not only a speed. class_criterion makes the recorded run's gait class == C part of the
+criterion (with stride_criterion).
+
 timestep sets the simulations' step (s, default 1 ms). both_steps also simulates every candidate at
 half of it and scores the worse run (finer_step), and a stage passes only if it passes at both: on
 Hunt-Crossley contact a search at one step can find a trajectory of that step rather than a gait (a
@@ -86,14 +92,15 @@ from .tunability import recorded_summaries
 def good_enough(preset, params, t_max: float, fraction: float, stride: bool = False,
                 knee_limit: float | None = None, timestep: float = DEFAULT_TIMESTEP,
                 winter: tuple[str, float] | None = None,
-                stride_max: float | None = None) -> tuple[bool, float, float, float]:
+                stride_max: float | None = None, gait_class: str | None = None) -> tuple[bool, float, float, float]:
     """(passes, t_sim, velocity, J) of params under the stage objective: survives t_max at speed
     (>= fraction of the target speed for sv = 0, >= fraction m/s in the right direction for sv = +-1).
     The speed is d / t_max, or with `stride` gait.analyze's mean velocity over whole strides (what
     `reflexgait simulate` reports and the gait rows test). With knee_limit (deg) the peak knee angle
     of either leg after the first third of t_max must also be <= knee_limit. With winter = (curve, R_min) the
     recorded run's R against Winter's curve must be >= R_min (needs stride); with stride_max (s) its mean
-    stride duration must be <= stride_max (needs stride). timestep: of the simulation (s)."""
+    stride duration must be <= stride_max (needs stride); with gait_class its gait class must be that one
+    (needs stride). timestep: of the simulation (s)."""
     obj = preset.objective
     if stride:  # one recorded run gives both the outcome and the strides
         r = simulate(params, preset.qpos_si(), preset.qvel_si(), t_max, physics=preset.physics, timestep=timestep)
@@ -101,14 +108,15 @@ def good_enough(preset, params, t_max: float, fraction: float, stride: bool = Fa
         g = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell)
         v = g.mean_velocity if np.isfinite(g.mean_velocity) else 0.0
         stride_ok = stride_max is None or (np.isfinite(g.stride_duration) and abs(g.stride_duration) <= stride_max)
+        stride_ok = stride_ok and (gait_class is None or g.gait_class == gait_class)
         late = r.coords[r.time >= t_max / 3][:, list(KNEES)]
         knee = np.degrees(late.max()) if late.size else np.inf
         if winter is not None:
             R = summarize(r, dataclasses.replace(obj, t_max=t_max))[f"R_{winter[0]}"]
             winter_ok = R is not None and R >= winter[1]
     else:
-        if winter is not None or stride_max is not None:
-            raise ValueError("a Winter or stride-duration criterion needs the recorded run: stride=True")
+        if winter is not None or stride_max is not None or gait_class is not None:
+            raise ValueError("a Winter, stride-duration or gait-class criterion needs the recorded run: stride=True")
         stride_ok = True
         ev = evaluate_batch(params[None, :], preset, nthread=1, timestep=timestep)
         t_sim, v, j = float(ev.t_sim[0]), float(ev.distance[0]) / t_max, float(ev.cost[0])
@@ -128,11 +136,11 @@ def search_steps(timestep: float, both_steps: bool) -> tuple[float, ...]:
 def good_enough_at(steps, preset, params, t_max: float, fraction: float, stride: bool = False,
                    knee_limit: float | None = None,
                    winter: tuple[str, float] | None = None,
-                   stride_max: float | None = None) -> tuple[bool, float, float, float]:
+                   stride_max: float | None = None, gait_class: str | None = None) -> tuple[bool, float, float, float]:
     """good_enough at every time step of `steps` (s): passes only if it passes at each; the outcome
     reported is the first failing step's (the first step's if all pass), so a log line shows what failed."""
     results = [good_enough(preset, params, t_max, fraction, stride, knee_limit, timestep=dt, winter=winter,
-                           stride_max=stride_max) for dt in steps]
+                           stride_max=stride_max, gait_class=gait_class) for dt in steps]
     return next((r for r in results if not r[0]), results[0])
 
 
@@ -220,6 +228,17 @@ def stride_error(duration, target: float) -> np.ndarray:
 def stride_term(weight: float, target: float):
     """summaries -> weight x stride_error(T, target), T each run's mean stride duration (s)."""
     return lambda rows: weight * stride_error([r["stride_duration"] for r in rows], target)
+
+
+def class_term(weight: float, target: str):
+    """summaries -> weight x gait.class_error(target) of each run's phase, flight and double support."""
+    if target not in gait.CLASSES:
+        raise ValueError(f"class_target = {target!r} not one of {', '.join(gait.CLASSES)}")
+
+    def term(rows):
+        col = lambda k: np.array([np.nan if r[k] is None else r[k] for r in rows], float)
+        return weight * gait.class_error(target, col("phase_lr"), col("flight"), col("double_support"))
+    return term
 
 
 def winter_shaped(preset, base_score, weight: float, curve: str, nthread: int,
@@ -392,7 +411,7 @@ def stage_score(stage_preset, a: "SearchPlan", k: int, effort: bool = False):
         return finer_step(stage_preset, objective_cost, a.timestep, nthread) if a.both_steps else None
     base = speed_shaped(stage_preset.objective, a.speed_weight, a.late_speed, a.steady_speed)
     if (a.robust_variants <= 0 and a.stability_weight <= 0 and a.knee_limit is None and a.scuff_weight == 0
-            and a.winter_weight == 0 and a.stride_weight == 0 and not a.both_steps):
+            and a.winter_weight == 0 and a.stride_weight == 0 and a.class_weight == 0 and not a.both_steps):
         return base
     if base is None:
         base = objective_cost
@@ -404,7 +423,8 @@ def stage_score(stage_preset, a: "SearchPlan", k: int, effort: bool = False):
         base = finer_step(stage_preset, base, a.timestep, nthread, late_from=a.late_speed)
     # the recorded-run terms do not depend on ev: added after finer_step, one run per step serves them all
     terms = ([winter_term(a.winter_weight, a.winter_curve)] if a.winter_weight > 0 else []) + \
-            ([stride_term(a.stride_weight, a.stride_target)] if a.stride_weight > 0 else [])
+            ([stride_term(a.stride_weight, a.stride_target)] if a.stride_weight > 0 else []) + \
+            ([class_term(a.class_weight, a.class_target)] if a.class_weight > 0 else [])
     if terms:
         base = recorded_shaped(stage_preset, base, terms, nthread, search_steps(a.timestep, a.both_steps))
     if a.robust_variants > 0:
@@ -434,6 +454,7 @@ PLAN_RANGES = {
     "stride_weight": (0.0, 1e4, False),
     "stride_target": (0.0, 5.0, True),
     "stride_max": (0.0, 5.0, True),
+    "class_weight": (0.0, 1e4, False),
 }
 
 
@@ -479,10 +500,17 @@ class SearchPlan:
     stride_weight: float = 0.0              # score per unit of stride_error (stride_shaped)
     stride_target: float | None = None      # s: the mean stride duration stride_weight pulls toward
     stride_max: float | None = None         # s: criterion: mean stride duration <= this (needs stride_criterion)
+    class_weight: float = 0.0               # score per unit of gait.class_error toward class_target (class_term)
+    class_target: str | None = None         # walk, hop or run
+    class_criterion: bool = False           # criterion: the recorded run's class is class_target (needs stride_criterion)
 
     def winter(self) -> tuple[str, float] | None:
         """(curve, R_min) of the stage criterion, or None without winter_min."""
         return None if self.winter_min is None else (self.winter_curve, self.winter_min)
+
+    def gait_class(self) -> str | None:
+        """The gait class the stage criterion asks for, or None without class_criterion."""
+        return self.class_target if self.class_criterion else None
 
     def validate(self, start: Preset) -> "SearchPlan":
         """ValueError naming the first field that is out of range or would be ignored; return self."""
@@ -529,6 +557,14 @@ class SearchPlan:
             raise ValueError("stride_weight and stride_target go together: a weight > 0 pulls toward a target duration")
         if self.stride_max is not None and not self.stride_criterion:
             raise ValueError("stride_max needs stride_criterion (the duration is measured on the recorded run)")
+        if self.class_target is not None and self.class_target not in gait.CLASSES:
+            raise ValueError(f"class_target = {self.class_target!r} not one of {', '.join(gait.CLASSES)}")
+        if (self.class_weight > 0 or self.class_criterion) and self.class_target is None:
+            raise ValueError("class_weight and class_criterion need class_target (walk, hop or run)")
+        if self.class_target is not None and self.class_weight == 0 and not self.class_criterion:
+            raise ValueError("class_target needs class_weight > 0 or class_criterion")
+        if self.class_criterion and not self.stride_criterion:
+            raise ValueError("class_criterion needs stride_criterion (the class is measured on the recorded run)")
         if self.robust_aggregate not in ("mean", "max"):
             raise ValueError(f"robust_aggregate = {self.robust_aggregate!r} not in ('mean', 'max')")
         if not self.stages or not all(0 < t <= T_MAX_MAX for t in self.stages):
@@ -605,7 +641,7 @@ def run_search(start: Preset, out: str | Path, a: SearchPlan, *, work: str | Pat
                 if checked.get("best") != ev["best"]:
                     checked.update(best=ev["best"], result=good_enough_at(steps, _p, np.asarray(ev["best_params"]), _t,
                                                                           a.speed_fraction, a.stride_criterion, a.knee_limit,
-                                                                          a.winter(), a.stride_max))
+                                                                          a.winter(), a.stride_max, a.gait_class()))
                 elif ev["generation"] % 5:
                     return
                 ok, t_sim, v, _ = checked["result"]
@@ -629,7 +665,7 @@ def run_search(start: Preset, out: str | Path, a: SearchPlan, *, work: str | Pat
                 params, best_j = res.best_params, res.best_cost
             ok, t_sim, v, _ = good_enough_at(steps, stage_preset, params, t_max, a.speed_fraction, a.stride_criterion,
                                              None if effort else a.knee_limit, None if effort else a.winter(),
-                                             None if effort else a.stride_max)
+                                             None if effort else a.stride_max, None if effort else a.gait_class())
             if effort and not ok:  # the full objective may prefer an early fall (no effort counted)
                 log(f"stage {k} (full objective): its best falls or is slow (t_sim {t_sim:.2f} s, v {v:.2f} m/s); "
                     f"keeping the effort-free survivor")

@@ -13,6 +13,7 @@ import sys
 
 from app.cli import Parser
 from app.physics_args import add_physics_options, physics_of
+from reflexcore.gait import CLASSES
 from reflexcore.physics import KEYS as PHYSICS_KEYS
 from reflexcore.physics import PAPER
 from reflexcore.preset import PresetError, load_preset
@@ -109,6 +110,13 @@ def main(argv=None) -> int:
                     help="the mean stride duration (s) --stride-weight pulls toward (the paper's Walk Bkw: 0.69)")
     ap.add_argument("--stride-max", type=float, default=None, metavar="S",
                     help="with --stride-criterion: the stage criterion also asks for a mean stride duration <= S")
+    ap.add_argument("--class-weight", type=float, default=0.0,
+                    help="lengthening stages add this x the recorded run's distance from the centre of --class-target "
+                         "(gait.class_error: phase, flight, double support; one more simulation per candidate)")
+    ap.add_argument("--class-target", choices=CLASSES, default=None,
+                    help="the gait class of --class-weight and --class-criterion")
+    ap.add_argument("--class-criterion", action="store_true",
+                    help="with --stride-criterion: the stage criterion also asks for the gait class --class-target")
     add_physics_options(ap, "default: the paper's, hunt_crossley / hyfydy / controller, whatever the preset's")
     a = ap.parse_args(argv)
     try:

@@ -99,6 +99,11 @@ def test_several_probes_score_the_worst_direction(hop):
     (dict(stride_max=0.9), "stride_max needs stride_criterion"),
     (dict(stride_max=float("nan"), stride_criterion=True), "stride_max = nan out of range (0, 5]"),
     (dict(knee_limit=5.0, knee_weight=float("inf")), "knee_weight = inf must be a finite number"),
+    (dict(class_weight=10.0), "class_weight and class_criterion need class_target"),
+    (dict(class_target="walk"), "class_target needs class_weight > 0 or class_criterion"),
+    (dict(class_target="trot", class_weight=1.0), "class_target = 'trot' not one of walk, hop, run"),
+    (dict(class_target="walk", class_criterion=True), "class_criterion needs stride_criterion"),
+    (dict(class_target="walk", class_weight=-1.0), "class_weight = -1.0 out of range [0, 10000]"),
     (dict(sigma=float("nan")), "sigma = nan out of range (0, 2]"),
     (dict(restart_sigma=0.0), "restart_sigma = 0.0 out of range (0, 2]"),
     (dict(hours=0.0), "hours = 0.0 out of range (0, 10000]"),
@@ -518,3 +523,33 @@ def test_keep_at_limit_ends_a_stage_at_its_generation_limit_instead_of_restartin
     m = load_preset(out).meta["search"]
     assert m["abandoned"] == [] and m["generations"] == 3
     assert np.allclose(load_preset(out).params, lengthen["params"])
+
+
+def test_the_class_term_and_criterion_use_the_recorded_runs_phase_flight_and_double_support(walk):
+    """class_term adds W x gait.class_error of a run simulated here on its own (gait.analyze's phase, flight
+    and double support), 3 W for a candidate without a whole stride (the initial mean falls at 0.8 s); the
+    criterion passes a walker asked to walk and fails it asked to run, and without the recorded run it is refused."""
+    from reflexcore import gait
+    from reflexcore.simulator import simulate
+    w = load_preset("walk_fwd_robust")
+    stage = dataclasses.replace(w, objective=dataclasses.replace(w.objective, t_max=6.0, w_act=0.0))
+    P = np.stack([w.params, walk.params])
+    ev = evaluate.evaluate_batch(P, stage, nthread=1)
+    r = simulate(w.params, w.qpos_si(), w.qvel_si(), 6.0, physics=w.physics)
+    g = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell)
+    assert g.gait_class == "walk" and g.phase != 0.5 and g.double_support > 0
+    for target in gait.CLASSES:
+        plan = SearchPlan(stages=[6.0], class_weight=10.0, class_target=target).validate(w)
+        got = search.stage_score(stage, plan, 0)(P, ev) - np.asarray(ev.cost)  # J + the term
+        want = 10.0 * gait.class_error(target, g.phase, g.flight, g.double_support)
+        assert got[0] == pytest.approx(want, abs=1e-9)
+        assert got[1] == pytest.approx(30.0)
+    assert 0 < got[0] < 30.0
+    assert search.good_enough(stage, w.params, 6.0, 0.5, True, gait_class="walk")[0]
+    assert not search.good_enough(stage, w.params, 6.0, 0.5, True, gait_class="run")[0]
+    with pytest.raises(ValueError, match="stride=True"):
+        search.good_enough(stage, w.params, 6.0, 0.5, False, gait_class="walk")
+    plan = SearchPlan(stages=[6.0], class_weight=1.0, class_target="run", stride_criterion=True,
+                      class_criterion=True).validate(w)
+    assert plan.gait_class() == "run"
+    assert SearchPlan(stages=[6.0], class_weight=1.0, class_target="run").gait_class() is None

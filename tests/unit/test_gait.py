@@ -211,3 +211,25 @@ def test_stance_knee_peak_counts_only_each_legs_own_stance_after_t_start():
     assert gait.stance_knee_peak(t, q, g, BW, 0.0) == pytest.approx(20.0)
     g[:] = 0.0
     assert np.isnan(gait.stance_knee_peak(t, q, g, BW, 0.0))
+
+
+def test_class_error_is_zero_on_each_class_and_grows_away_from_it():
+    """gait.class_error: 0 for the constructed walk, run and hop towards their own class (which classify
+    gives them), the formula's value for a limping walk with flight (walk_bkw_fresh's phase 0.36, 3.7 %
+    flight), 3 without strides, and monotone along a path from the walk to the hop."""
+    for pattern, target in ((WALK, "walk"), (RUN, "run"), (HOP, "hop")):
+        g = run(pattern)
+        assert g.gait_class == target
+        errs = {c: float(gait.class_error(c, g.phase, g.flight, g.double_support)) for c in gait.CLASSES}
+        assert errs[target] == pytest.approx(0.0, abs=1e-6)
+        assert min(e for c, e in errs.items() if c != target) >= 1.0
+    assert gait.class_error("walk", 0.36, 0.037, 0.18) == pytest.approx(0.28 + 0.925)
+    assert gait.class_error("walk", 0.5, 0.0, 0.0) == pytest.approx(1.0)  # neither flight nor double support
+    assert gait.class_error("run", 0.5, 0.04, 0.01) == pytest.approx(0.25)  # a little double support
+    assert gait.class_error("hop", float("nan"), 0.0, 0.0) == 3.0
+    phase = np.linspace(0.5, 0.02, 9)
+    flight = np.linspace(0.0, 0.06, 9)
+    walk, hop = (gait.class_error(c, phase, flight, np.full(9, 0.1)) for c in ("walk", "hop"))
+    assert np.all(np.diff(walk) > 0) and np.all(np.diff(hop) < 0)
+    with pytest.raises(ValueError, match="class target = 'gallop' not one of walk, hop, run"):
+        gait.class_error("gallop", 0.5, 0.0, 0.1)
