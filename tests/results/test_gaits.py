@@ -376,22 +376,16 @@ def test_the_fresh_backward_walker_at_the_rows_speed_lasts_30_s_at_two_steps_and
 def test_the_long_stride_backward_walker_walks_at_three_steps_and_takes_every_nudge():
     """walk_bkw_long (README, 'Gait presets'; a search in progress): walk_bkw_fresh's search with another seed at
     its last step, then stages that rank the walk class. On the paper's whole physics it walks backwards 30 s in
-    the walk class at 1, 0.5 and 0.25 ms, at the Walk Bkw row's speed or faster (measured -1.29 m/s at 1 ms, 0.04
+    the walk class at 1, 0.5 and 0.25 ms, at the Walk Bkw row's speed or faster (measured -1.28 m/s at 1 ms, 0.03
     past the band), with double support and no flight, in strides longer than the paper's 0.83 m in 0.69 s
-    (measured 1.39 m in 1.08 s) and its stance knee at most 5 deg past straight (measured +4.4); all 8 of the gait
-    test's nudges walk on; its twins grow slower than the 30 s bound along at least two of three probes (measured
-    0.52, 0.24; along the third they part within four strides); the initial mean's parameters fall within 2 s."""
-    from reflexcore import stability
+    (measured 1.48 m in 1.16 s) and its stance knee at most 5 deg past straight (measured +4.5); its twins along
+    three probes grow slower per stride than the 30 s bound; all 8 of the gait test's nudges walk on; the initial
+    mean's parameters fall within 2 s from its start."""
     from reflexcore.physics import PAPER
-    s = _at_three_steps("walk_bkw_long", PAPER, "walk_bkw")
-    assert s["velocity"] <= -1.2 and s["double_support"] > 0.1 and s["flight"] == 0.0, s
-    assert -1.6 < s["stride_length"] < -1.1 and 0.9 < s["stride_duration"] < 1.3, s
+    s = _backward_walker("walk_bkw_long", PAPER, -1.2, 8, "initial_mean")
+    assert s["double_support"] > 0.1 and s["flight"] == 0.0, s
+    assert -1.7 < s["stride_length"] < -1.2 and 1.0 < s["stride_duration"] < 1.3, s
     assert s["knee_stance_peak"] <= 5.0, s
-    assert _survivors("walk_bkw_long") == 8
-    p = load_preset("walk_bkw_long")
-    tw = stability.preset_twins(p, 30.0, probes=3)
-    assert np.sum(tw.growth < stability.growth_bound(30.0, s["stride_duration"])) >= 2, tw.growth
-    _parent_falls(p, "initial_mean")
 
 
 def test_the_hunt_crossley_backward_walker_walks_30_s_at_three_step_sizes():
