@@ -236,7 +236,7 @@ def class_term(weight: float, target: str):
         raise ValueError(f"class_target = {target!r} not one of {', '.join(gait.CLASSES)}")
 
     def term(rows):
-        col = lambda k: np.array([np.nan if r[k] is None else r[k] for r in rows], float)
+        col = lambda k: np.array([r[k] for r in rows], float)  # None (no whole stride) -> NaN, as winter_term
         return weight * gait.class_error(target, col("phase_lr"), col("flight"), col("double_support"))
     return term
 
