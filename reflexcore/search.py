@@ -59,6 +59,11 @@ timestep sets the simulations' step (s, default 1 ms). both_steps also simulates
 half of it and scores the worse run (finer_step), and a stage passes only if it passes at both: on
 Hunt-Crossley contact a search at one step can find a trajectory of that step rather than a gait (a
 backward walker that walked 30 s at 1 ms fell at 3.1 s at 0.5 ms). It costs 3x a one-step search.
+fine_survival_only keeps both steps' runs and criterion but lets the half step's score count only where
+that run falls: a walker that lives through both is ranked by its run at the search's own step, the step
+the rows are measured at (a 0.5 ms run of one set can be 0.04 m/s faster than its 1 ms run, and the
+worse of the two would then rank the speed of a run the rows never see). The recorded-run terms
+(Winter, stride, class) still take the worse step.
 
 Options are SearchPlan's fields (the command line tools/staged_search.py spells them --field-name);
 run_search runs a plan. Experiment outcomes are in docs/search-log.md.
@@ -144,13 +149,21 @@ def good_enough_at(steps, preset, params, t_max: float, fraction: float, stride:
     return next((r for r in results if not r[0]), results[0])
 
 
-def finer_step(preset, base_score, timestep: float, nthread: int, late_from: float | None = None):
+def finer_step(preset, base_score, timestep: float, nthread: int, late_from: float | None = None,
+               survival_only: bool = False):
     """A score(P, ev): the worse (larger) of base_score at the search's step (ev) and at half of it
     (timestep / 2, s), so a walker that survives only as a trajectory of one step size ranks as its
-    worse run: on Hunt-Crossley contact a 1 ms and a 0.5 ms run of one gait can part within 0.4 s."""
+    worse run: on Hunt-Crossley contact a 1 ms and a 0.5 ms run of one gait can part within 0.4 s.
+    survival_only: the half step's score counts only where its run ends before the stage's t_max; where
+    it lives through, the search's own step ranks the candidate (its speed is the one the rows measure)."""
+    t_max = preset.objective.t_max
     def score(P, ev):
         fine = evaluate_batch(P, preset, nthread=nthread, timestep=timestep / 2, late_from=late_from)
-        return np.maximum(np.asarray(base_score(P, ev), float), np.asarray(base_score(P, fine), float))
+        own, half = np.asarray(base_score(P, ev), float), np.asarray(base_score(P, fine), float)
+        worse = np.maximum(own, half)
+        if not survival_only:
+            return worse
+        return np.where(np.asarray(fine.t_sim, float) < t_max - 1e-6, worse, own)
     return score
 
 
@@ -420,7 +433,8 @@ def stage_score(stage_preset, a: "SearchPlan", k: int, effort: bool = False):
     if a.scuff_weight > 0:
         base = scuff_shaped(base, a.scuff_weight)
     if a.both_steps:
-        base = finer_step(stage_preset, base, a.timestep, nthread, late_from=a.late_speed)
+        base = finer_step(stage_preset, base, a.timestep, nthread, late_from=a.late_speed,
+                          survival_only=a.fine_survival_only)
     # the recorded-run terms do not depend on ev: added after finer_step, one run per step serves them all
     terms = ([winter_term(a.winter_weight, a.winter_curve)] if a.winter_weight > 0 else []) + \
             ([stride_term(a.stride_weight, a.stride_target)] if a.stride_weight > 0 else []) + \
@@ -494,6 +508,7 @@ class SearchPlan:
     scuff_weight: float = 0.0               # score per scuff per second (scuff_shaped)
     timestep: float = DEFAULT_TIMESTEP      # s: the simulations' time step
     both_steps: bool = False                # also simulate every candidate at timestep / 2; the worse counts
+    fine_survival_only: bool = False        # with both_steps: timestep / 2 counts only where it falls (finer_step)
     winter_weight: float = 0.0              # score per unit of 1 - R against Winter's winter_curve (winter_shaped)
     winter_curve: str = "grf"               # hip, knee, ankle or grf
     winter_min: float | None = None         # criterion: R >= this (needs stride_criterion)
@@ -563,6 +578,8 @@ class SearchPlan:
             raise ValueError("class_weight and class_criterion need class_target (walk, hop or run)")
         if self.class_target is not None and self.class_weight == 0 and not self.class_criterion:
             raise ValueError("class_target needs class_weight > 0 or class_criterion")
+        if self.fine_survival_only and not self.both_steps:
+            raise ValueError("fine_survival_only needs both_steps (it sets how the half step counts)")
         if self.class_criterion and not self.stride_criterion:
             raise ValueError("class_criterion needs stride_criterion (the class is measured on the recorded run)")
         if self.robust_aggregate not in ("mean", "max"):

@@ -97,6 +97,9 @@ def main(argv=None) -> int:
     ap.add_argument("--both-steps", action="store_true",
                     help="also simulate every candidate at half the time step and score the worse run; a stage "
                          "passes only at both: a gait rather than a trajectory of one step size")
+    ap.add_argument("--fine-survival-only", action="store_true",
+                    help="with --both-steps: the half step's run counts in the score only where it falls, so "
+                         "survivors are ranked at the search's own step (its criterion still asks for both)")
     ap.add_argument("--winter-weight", type=float, default=0.0,
                     help="lengthening stages add this x (1 - R) to the score, R the recorded run's correlation with "
                          "Winter's --winter-curve (one more simulation per candidate)")

@@ -104,6 +104,7 @@ def test_several_probes_score_the_worst_direction(hop):
     (dict(class_target="trot", class_weight=1.0), "class_target = 'trot' not one of walk, hop, run"),
     (dict(class_target="walk", class_criterion=True), "class_criterion needs stride_criterion"),
     (dict(class_target="walk", class_weight=-1.0), "class_weight = -1.0 out of range [0, 10000]"),
+    (dict(fine_survival_only=True), "fine_survival_only needs both_steps"),
     (dict(sigma=float("nan")), "sigma = nan out of range (0, 2]"),
     (dict(restart_sigma=0.0), "restart_sigma = 0.0 out of range (0, 2]"),
     (dict(hours=0.0), "hours = 0.0 out of range (0, 10000]"),
@@ -132,6 +133,7 @@ def test_plan_refuses_a_late_speed_it_could_not_use(plan, says):
     (["--robust-state-noise", "0.1"], "--robust-state-noise needs --robust-variants > 0"),
     (["--timestep", "0"], "--timestep = 0.0 out of range [1e-05, 0.01] s"),
     (["--winter-min", "0.9"], "--winter-min needs --stride-criterion"),
+    (["--fine-survival-only"], "--fine-survival-only needs --both-steps"),
     (["--stability-weight", "inf"], "--stability-weight = inf must be a finite number"),
     (["--speed-fraction", "nan"], "--speed-fraction = nan out of range [0, 100]"),
     (["--stride-weight", "4"], "--stride-weight and --stride-target go together"),
@@ -157,6 +159,25 @@ def test_finer_step_scores_the_worse_of_the_two_step_sizes(walk):
     assert np.any(coarse.t_sim != fine.t_sim)  # the step matters
     got = search.finer_step(short, base, 0.002, nthread=1)(P, coarse)
     np.testing.assert_array_equal(got, -np.minimum(coarse.t_sim, fine.t_sim))
+
+
+def test_finer_step_survival_only_lets_the_half_step_count_only_where_it_falls(walk):
+    """search.finer_step(survival_only=True): a candidate whose half-step run lives through t_max scores
+    its own step's run alone; one whose half-step run falls scores the worse of the two, as without it.
+    Both kinds occur among these draws, and the survivors' two runs score differently."""
+    short = dataclasses.replace(walk, objective=objective_for(walk, 0.83))  # it falls at 0.81-0.85 s
+    base = lambda P, ev: -np.asarray(ev.distance, float)  # differs between the steps for a survivor too
+    rng = np.random.default_rng(11)
+    P = pathway.clip_vector(walk.params + 0.03 * rng.standard_normal((8, 71)))
+    coarse = evaluate.evaluate_batch(P, short, nthread=1, timestep=0.002)
+    fine = evaluate.evaluate_batch(P, short, nthread=1, timestep=0.001)
+    lived = fine.t_sim >= 0.83 - 1e-6
+    assert lived.any() and not lived.all(), fine.t_sim
+    assert np.any(coarse.distance[lived] != fine.distance[lived])
+    got = search.finer_step(short, base, 0.002, nthread=1, survival_only=True)(P, coarse)
+    want = np.where(lived, -coarse.distance, np.maximum(-coarse.distance, -fine.distance))
+    np.testing.assert_array_equal(got, want)
+    assert np.any(got != search.finer_step(short, base, 0.002, nthread=1)(P, coarse))
 
 
 def test_the_criterion_at_both_steps_fails_where_one_step_falls(hop):
