@@ -154,16 +154,15 @@ def finer_step(preset, base_score, timestep: float, nthread: int, late_from: flo
     """A score(P, ev): the worse (larger) of base_score at the search's step (ev) and at half of it
     (timestep / 2, s), so a walker that survives only as a trajectory of one step size ranks as its
     worse run: on Hunt-Crossley contact a 1 ms and a 0.5 ms run of one gait can part within 0.4 s.
-    survival_only: the half step's score counts only where its run ends before the stage's t_max; where
-    it lives through, the search's own step ranks the candidate (its speed is the one the rows measure)."""
-    t_max = preset.objective.t_max
+    survival_only: the half step's score counts only where its run falls (Evaluation.fell); where it lives
+    through, the search's own step ranks the candidate (its speed is the one the rows measure)."""
     def score(P, ev):
         fine = evaluate_batch(P, preset, nthread=nthread, timestep=timestep / 2, late_from=late_from)
         own, half = np.asarray(base_score(P, ev), float), np.asarray(base_score(P, fine), float)
         worse = np.maximum(own, half)
         if not survival_only:
             return worse
-        return np.where(np.asarray(fine.t_sim, float) < t_max - 1e-6, worse, own)
+        return np.where(fine.fell, worse, own)
     return score
 
 
