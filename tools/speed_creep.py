@@ -99,6 +99,8 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"stopped after round {k}; the same command continues", file=sys.stderr)
         return 130
+    if abs(v - s.target) < s.tolerance:
+        print(f"speed {v:.4f} m/s is within {s.tolerance:g} of the target {s.target:g} after round {k}")
     return 0
 
 
