@@ -9,6 +9,7 @@ the table, the README and this list agree.
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +19,8 @@ from reflexcore.preset import list_presets, load_preset
 from reflexcore.simulator import simulate
 from reflexcore.objective import TABLE3
 from reflexcore.summary import summarize
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 
@@ -373,19 +376,33 @@ def test_the_fresh_backward_walker_at_the_rows_speed_lasts_30_s_at_two_steps_and
     _parent_falls(p, "initial_mean")
 
 
+def _half_step_survivors(preset) -> int:
+    """How many of 32 draws of 0.001 noise on all 71 parameters (RandomState(0), clipped; the gait test's 8 first)
+    walk 30 s from the preset's start at dt 0.5 ms."""
+    from reflexcore.evaluate import evaluate_batch
+    from reflexcore.stability import neighbours
+    ev = evaluate_batch(neighbours(preset.params, 0.001, 32, seed=0), preset, duration=30.0, timestep=0.0005)
+    return int((ev.t_sim >= 30.0 - 1e-6).sum())
+
+
 def test_the_long_stride_backward_walker_walks_at_three_steps_and_takes_every_nudge():
     """walk_bkw_long (README, 'Gait presets'; a search in progress): walk_bkw_fresh's search with another seed at
-    its last step, then stages that rank the walk class. On the paper's whole physics it walks backwards 30 s in
-    the walk class at 1, 0.5 and 0.25 ms, at the Walk Bkw row's speed or faster (measured -1.28 m/s at 1 ms, 0.03
-    past the band), with double support and no flight, in strides longer than the paper's 0.83 m in 0.69 s
-    (measured 1.48 m in 1.16 s) and its stance knee at most 5 deg past straight (measured +4.5); its twins along
-    three probes grow slower per stride than the 30 s bound; all 8 of the gait test's nudges walk on; the initial
-    mean's parameters fall within 2 s from its start."""
+    its last step, then stages that rank the walk class, then the survival climb with every draw at 1 and 0.5 ms.
+    On the paper's whole physics it walks backwards 30 s in the walk class at 1, 0.5 and 0.25 ms, at the Walk Bkw
+    row's speed or faster (measured -1.28 m/s at 1 ms, 0.03 past the band), with double support and no flight, in
+    strides longer than the paper's 0.83 m in 0.69 s (measured 1.28 m in 1.00 s) and its stance knee at most 5 deg
+    past straight (measured +4.5); its twins along three probes grow slower per stride than the 30 s bound; all 8
+    of the gait test's nudges walk on; the initial mean's parameters fall within 2 s from its start. At 0.5 ms most
+    nudged copies walk on too (measured 28 of 32), where the set before the climb (a search file) walked on a
+    sliver (measured 12 of 32)."""
     from reflexcore.physics import PAPER
     s = _backward_walker("walk_bkw_long", PAPER, -1.2, 8, "initial_mean")
     assert s["double_support"] > 0.1 and s["flight"] == 0.0, s
-    assert -1.7 < s["stride_length"] < -1.2 and 1.0 < s["stride_duration"] < 1.3, s
+    assert -1.7 < s["stride_length"] < -1.1 and 0.9 < s["stride_duration"] < 1.3, s
     assert s["knee_stance_peak"] <= 5.0, s
+    climbed = _half_step_survivors(load_preset("walk_bkw_long"))
+    before = _half_step_survivors(load_preset(ROOT / "docs" / "search-files" / "walk_bkw_long_unclimbed.toml"))
+    assert climbed >= 24 and before <= climbed - 8, (climbed, before)
 
 
 def test_the_hunt_crossley_backward_walker_walks_30_s_at_three_step_sizes():
