@@ -9,7 +9,6 @@ line per round. It stops at --rounds or once the speed is within --tolerance of 
 from __future__ import annotations
 
 import dataclasses
-import json
 import shlex
 import sys
 import time
@@ -19,7 +18,7 @@ import mujoco
 import numpy as np
 
 from app.cli import Parser
-from reflexcore.atomic import atomic_write
+from app.tool_checkpoint import CheckpointError, add_settings_options, read_checkpoint, settings_from, write_checkpoint
 from reflexcore.preset import PresetError, keep_earlier, load_preset, save_preset
 from reflexcore.speed_creep import CreepSettings, creep_round, speed_gradient
 
@@ -36,9 +35,7 @@ def main(argv=None) -> int:
     ap.add_argument("preset")
     ap.add_argument("out")
     ap.add_argument("--rounds", type=int, default=100, help="total rounds (a resume runs up to this many)")
-    d = CreepSettings()
-    for f in dataclasses.fields(CreepSettings):
-        ap.add_argument("--" + f.name.replace("_", "-"), type=type(getattr(d, f.name)), default=getattr(d, f.name))
+    add_settings_options(ap, CreepSettings)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--force", action="store_true", help="replace OUT without a checkpoint of this run")
     a = ap.parse_args(argv)
@@ -47,26 +44,23 @@ def main(argv=None) -> int:
     if a.threads is not None and not 1 <= a.threads <= 256:
         return _fail(f"threads = {a.threads} out of range [1, 256]")
     try:
-        s = CreepSettings(**{f.name: getattr(a, f.name) for f in dataclasses.fields(CreepSettings)})
+        s = settings_from(a, CreepSettings)
         start = load_preset(a.preset)
     except (ValueError, PresetError, OSError) as e:
         return _fail(str(e))
     out, ckpt = Path(a.out), Path(a.out + ".ckpt.json")
-    if ckpt.exists():
-        try:
-            doc = json.loads(ckpt.read_text())
-            if doc.get("format") != FORMAT:
-                return _fail(f"{ckpt}: not a checkpoint of this tool")
-            if doc["settings"] != s.to_dict() or doc["start"] != start.params.tolist():
-                return _fail(f"{ckpt}: made with other settings or another start; use another OUT")
-            if doc["mujoco"] != mujoco.__version__:
-                return _fail(f"{ckpt}: made under MuJoCo {doc['mujoco']}, this is {mujoco.__version__}")
+    try:
+        doc = read_checkpoint(ckpt, FORMAT, s.to_dict(), start.params)
+        if doc is not None:
             x, v, k, g = np.array(doc["x"], float), float(doc["v"]), int(doc["round"]), np.array(doc["g"], float)
             v0, moves = float(doc["v0"]), int(doc["moves"])
             rng = np.random.default_rng()
             rng.bit_generator.state = doc["rng"]
-        except (KeyError, TypeError, ValueError) as e:
-            return _fail(f"{ckpt}: unreadable checkpoint ({e})")
+    except CheckpointError as e:
+        return _fail(str(e))
+    except (KeyError, TypeError, ValueError) as e:
+        return _fail(f"{ckpt}: unreadable checkpoint ({e})")
+    if doc is not None:
         print(f"resuming at round {k}, speed {v:.4f} m/s")
     elif out.exists() and not a.force:
         return _fail(f"{out} exists; pass --force to replace it")
@@ -86,10 +80,8 @@ def main(argv=None) -> int:
             x, v_new, alive = creep_round(start, x, v, g, rng, s, a.threads)
             moves += alive > 0
             v, k = v_new, k + 1
-            atomic_write(ckpt, json.dumps({"format": FORMAT, "settings": s.to_dict(), "start": start.params.tolist(),
-                                           "mujoco": mujoco.__version__, "round": k, "x": x.tolist(), "v": v,
-                                           "v0": v0, "moves": moves, "g": g.tolist(),
-                                           "rng": rng.bit_generator.state}))
+            write_checkpoint(ckpt, FORMAT, s.to_dict(), start.params, round=k, x=x.tolist(), v=v, v0=v0, moves=moves,
+                             g=g.tolist(), rng=rng.bit_generator.state)
             meta = keep_earlier(start.meta, "search_creep")
             meta["search_creep"] = {"command": command, "rounds": k, "moves": moves, "speed_start": v0,
                                     "speed": v, "mujoco": mujoco.__version__, **s.to_dict()}

@@ -9,7 +9,6 @@ was itself climbed keeps its climb's provenance as meta.search_tunable_1 (then _
 from __future__ import annotations
 
 import dataclasses
-import json
 import shlex
 import sys
 import time
@@ -19,7 +18,7 @@ import mujoco
 import numpy as np
 
 from app.cli import Parser
-from reflexcore.atomic import atomic_write
+from app.tool_checkpoint import CheckpointError, add_settings_options, read_checkpoint, settings_from, write_checkpoint
 from reflexcore.preset import PresetError, keep_earlier, load_preset, save_preset
 from reflexcore.tunability import AscentSettings, ascent_step
 
@@ -36,36 +35,28 @@ def main(argv=None) -> int:
     ap.add_argument("preset")
     ap.add_argument("out")
     ap.add_argument("--steps", type=int, default=60, help="total steps (a resume runs up to this many)")
-    d = AscentSettings()
-    for f in dataclasses.fields(AscentSettings):
-        if isinstance(getattr(d, f.name), bool):
-            ap.add_argument("--" + f.name.replace("_", "-"), action="store_true")
-        else:
-            ap.add_argument("--" + f.name.replace("_", "-"), type=type(getattr(d, f.name)), default=getattr(d, f.name))
+    add_settings_options(ap, AscentSettings)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--force", action="store_true", help="replace OUT without a checkpoint of this run")
     a = ap.parse_args(argv)
     if not 1 <= a.steps <= 100000:
         return _fail(f"steps = {a.steps} out of range [1, 100000]")
     try:
-        s = AscentSettings(**{f.name: getattr(a, f.name) for f in dataclasses.fields(AscentSettings)})
+        s = settings_from(a, AscentSettings)
         start = load_preset(a.preset)
     except (ValueError, PresetError, OSError) as e:
         return _fail(str(e))
     out, ckpt = Path(a.out), Path(a.out + ".ckpt.json")
     x, k = start.params.copy(), 0
-    if ckpt.exists():
-        try:
-            doc = json.loads(ckpt.read_text())
-            if doc.get("format") != FORMAT:
-                return _fail(f"{ckpt}: not a checkpoint of this tool")
-            if doc["settings"] != s.to_dict() or doc["start"] != start.params.tolist():
-                return _fail(f"{ckpt}: made with other settings or another start; use another OUT")
-            if doc["mujoco"] != mujoco.__version__:
-                return _fail(f"{ckpt}: made under MuJoCo {doc['mujoco']}, this is {mujoco.__version__}")
+    try:
+        doc = read_checkpoint(ckpt, FORMAT, s.to_dict(), start.params)
+        if doc is not None:
             x, k = np.array(doc["x"], float), int(doc["step"])
-        except (KeyError, TypeError, ValueError) as e:
-            return _fail(f"{ckpt}: unreadable checkpoint ({e})")
+    except CheckpointError as e:
+        return _fail(str(e))
+    except (KeyError, TypeError, ValueError) as e:
+        return _fail(f"{ckpt}: unreadable checkpoint ({e})")
+    if doc is not None:
         print(f"resuming at step {k}")
     elif out.exists() and not a.force:
         return _fail(f"{out} exists; pass --force to replace it")
@@ -75,8 +66,7 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             x, f, alive = ascent_step(start, x, k, s, a.threads)
             k += 1
-            atomic_write(ckpt, json.dumps({"format": FORMAT, "settings": s.to_dict(), "start": start.params.tolist(),
-                                           "mujoco": mujoco.__version__, "step": k, "x": x.tolist()}))
+            write_checkpoint(ckpt, FORMAT, s.to_dict(), start.params, step=k, x=x.tolist())
             meta = keep_earlier(start.meta, "search_tunable")  # a climbed start keeps its climb's provenance
             meta["search_tunable"] = {"command": command, "steps": k, "mujoco": mujoco.__version__, **s.to_dict()}
             save_preset(dataclasses.replace(start, params=x, meta=meta), out)
