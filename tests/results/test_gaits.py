@@ -398,7 +398,7 @@ def test_the_long_stride_backward_walker_walks_at_three_steps_and_takes_every_nu
     from reflexcore.physics import PAPER
     s = _backward_walker("walk_bkw_long", PAPER, -1.2, 8, "initial_mean")
     assert s["double_support"] > 0.1 and s["flight"] == 0.0, s
-    assert -1.7 < s["stride_length"] < -1.1 and 0.9 < s["stride_duration"] < 1.3, s
+    assert -1.7 < s["stride_length"] < -1.2 and 0.9 < s["stride_duration"] < 1.3, s
     assert s["knee_stance_peak"] <= 5.0, s
     climbed = _half_step_survivors(load_preset("walk_bkw_long"))
     before = _half_step_survivors(load_preset(ROOT / "docs" / "search-files" / "walk_bkw_long_unclimbed.toml"))
