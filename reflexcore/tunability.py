@@ -34,6 +34,10 @@ class AscentSettings:
     both_steps: every draw runs at the default step and at half of it and scores the worse of the two
     (alive only if it survives both), so the climb looks for a gait of the physics, not of one step
     (fine_pairs must then be 0);
+    spread_steps: 0, or n >= 2 time steps evenly from the default step down to half of it (1, 0.9, ... 0.5
+    ms for n = 6); pair i's two draws run at the (i mod n)-th, so the climb seeks a gait at every step
+    size in between, not only at the two that both_steps checks (with both_steps a draw also runs at
+    half of its own step; fine_pairs must be 0);
     winter_weight, winter_curve: a survivor also scores winter_weight x (its R against Winter's curve of
     that name, minus the mean R of the step's survivors), so among the draws that survive the climb leans
     toward the human curve; 0 (the default) leaves the score as survival and speed alone."""
@@ -49,6 +53,7 @@ class AscentSettings:
     seed: int = 10000
     fine_pairs: int = 0
     both_steps: bool = False
+    spread_steps: int = 0
     winter_weight: float = 0.0
     winter_curve: str = "hip"
 
@@ -66,16 +71,23 @@ class AscentSettings:
             raise ValueError(f"late_from = {self.late_from} out of range (0, t_end = {self.t_end:g}) s")
         if self.both_steps and self.fine_pairs:
             raise ValueError(f"fine_pairs = {self.fine_pairs} must be 0 with both_steps (every draw runs at both steps)")
+        if self.spread_steps and not 2 <= self.spread_steps <= self.pairs:
+            raise ValueError(f"spread_steps = {self.spread_steps} out of range: 0 or [2, pairs = {self.pairs}]")
+        if self.spread_steps and self.fine_pairs:
+            raise ValueError(f"fine_pairs = {self.fine_pairs} must be 0 with spread_steps (the pairs' steps are spread)")
         if self.winter_curve not in CURVES:
             raise ValueError(f"winter_curve = {self.winter_curve!r} not one of {', '.join(CURVES)}")
 
     def to_dict(self) -> dict:
-        """The settings; without the Winter term's and both_steps' fields while they are off, as climbs before them recorded."""
+        """The settings; without the Winter term's, both_steps' and spread_steps' fields while they are off, as
+        climbs before them recorded."""
         d = asdict(self)
         if self.winter_weight == 0.0:
             del d["winter_weight"], d["winter_curve"]
         if not self.both_steps:
             del d["both_steps"]
+        if not self.spread_steps:
+            del d["spread_steps"]
         return d
 
 
@@ -120,25 +132,36 @@ def antithetic_gradient(f: np.ndarray, eps: np.ndarray) -> np.ndarray:
     return (z[:P] - z[P:]) @ eps / (2 * P)
 
 
+def draw_steps(s: AscentSettings) -> np.ndarray:
+    """(2 pairs,) the time step (s) of each draw of a step, in ascent_step's order (x + sigma eps_i, then
+    x - sigma eps_i): a pair's two draws share one, so the antithetic difference sees no step-size change."""
+    i = np.arange(s.pairs)
+    if s.spread_steps:
+        dt = DEFAULT_TIMESTEP * (1.0 - 0.5 * (i % s.spread_steps) / (s.spread_steps - 1))
+    else:
+        dt = np.where(i >= s.pairs - s.fine_pairs, DEFAULT_TIMESTEP / 2, DEFAULT_TIMESTEP)
+    return np.tile(dt, 2)
+
+
 def ascent_step(preset: Preset, x: np.ndarray, k: int, s: AscentSettings, nthread: int | None = None):
     """Step k (0-based) from x: the new mean and the step's (f, alive) of its 2 x pairs draws (x + sigma eps_i,
-    then x - sigma eps_i); the last fine_pairs pairs run at half the default time step (with both_steps
-    every draw runs at both and keeps the worse). With the Winter term on, f of a survivor includes it."""
+    then x - sigma eps_i), each run at its draw_steps step (with both_steps also at half of it, keeping the
+    worse). With the Winter term on, f of a survivor includes it."""
     eps = np.random.RandomState(s.seed + k).randn(s.pairs, pathway.N_PARAMS)
     X = np.concatenate([x + s.sigma * eps, x - s.sigma * eps])
-    fine = np.tile(np.arange(s.pairs) >= s.pairs - s.fine_pairs, 2)
+    steps = draw_steps(s)
     f, alive = np.empty(len(X)), np.empty(len(X), bool)
-    for rows, dt in ((~fine, DEFAULT_TIMESTEP), (fine, DEFAULT_TIMESTEP / 2)):
-        if rows.any():
-            f[rows], alive[rows], _ = survival_score(preset, X[rows], s, nthread, timestep=dt)
-    if s.both_steps:
-        f2, alive2, _ = survival_score(preset, X, s, nthread, timestep=DEFAULT_TIMESTEP / 2)
-        f, alive = np.minimum(f, f2), alive & alive2
+    for dt in np.unique(steps):
+        rows = steps == dt
+        f[rows], alive[rows], _ = survival_score(preset, X[rows], s, nthread, timestep=float(dt))
+        if s.both_steps:
+            f2, alive2, _ = survival_score(preset, X[rows], s, nthread, timestep=float(dt) / 2)
+            f[rows], alive[rows] = np.minimum(f[rows], f2), alive[rows] & alive2
     if s.winter_weight > 0 and alive.any():
         R = np.full(len(X), np.nan)
-        for rows, dt in ((~fine & alive, DEFAULT_TIMESTEP), (fine & alive, DEFAULT_TIMESTEP / 2)):
-            if rows.any():
-                R[rows] = winter_r(preset, X[rows], s.winter_curve, s.t_end, timestep=dt, nthread=nthread)
+        for dt in np.unique(steps[alive]):
+            rows = alive & (steps == dt)
+            R[rows] = winter_r(preset, X[rows], s.winter_curve, s.t_end, timestep=float(dt), nthread=nthread)
         measured = alive & np.isfinite(R)
         if measured.any():  # a survivor without a whole cycle counts as the step's lowest R
             R = np.where(alive & ~measured, R[measured].min(), R)

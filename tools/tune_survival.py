@@ -1,7 +1,7 @@
 """Raise a gait's survival under small parameter noise (reflexcore.tunability: antithetic ES on the mean).
 
 Usage: python tools/tune_survival.py PRESET OUT.toml [--steps N] [--sigma S] [--pairs P] [--lr L]
-       [--fine-pairs F | --both-steps] [--seed K] [--winter-weight W --winter-curve hip] [--threads T] [--force]
+       [--fine-pairs F | --both-steps] [--spread-steps N] [--seed K] [--winter-weight W --winter-curve hip] [--threads T] [--force]
 After every step the state goes to OUT.toml.ckpt.json (atomic JSON) and the current mean to OUT.toml;
 the same command continues from the checkpoint, bit for bit. Progress: one line per step. A start that
 was itself climbed keeps its climb's provenance as meta.search_tunable_1 (then _2, ...).

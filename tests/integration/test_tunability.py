@@ -13,7 +13,8 @@ import pytest
 
 from reflexcore import pathway
 from reflexcore.preset import load_preset
-from reflexcore.tunability import AscentSettings, antithetic_gradient, ascent_step, noise_survival, survival_score
+from reflexcore.tunability import (AscentSettings, antithetic_gradient, ascent_step, draw_steps, noise_survival,
+                                  survival_score)
 
 ROOT = Path(__file__).resolve().parents[2]
 SHORT = dict(pairs=3, t_end=1.0, late_from=0.5)  # 6 one-second walks per step
@@ -208,3 +209,23 @@ def test_both_steps_scores_each_draw_by_its_worse_step():
     assert s.to_dict()["both_steps"] is True and "both_steps" not in AscentSettings().to_dict()
     with pytest.raises(ValueError, match="fine_pairs = 1 must be 0 with both_steps"):
         AscentSettings(pairs=2, fine_pairs=1, both_steps=True)
+
+
+def test_spread_steps_runs_each_pair_at_its_own_step_between_1_and_0_5_ms():
+    """With spread_steps = 3 of 3 pairs, pair i's two draws score as simulated at 1, 0.75 and 0.5 ms (i = 0, 1,
+    2), and the climb's settings record it; a set that falls within the run tells the steps apart."""
+    mean = load_preset("initial_mean")
+    s = AscentSettings(pairs=3, t_end=1.5, late_from=0.5, spread_steps=3)
+    assert np.allclose(draw_steps(s), [0.001, 0.00075, 0.0005] * 2, rtol=0, atol=1e-15)
+    _, f, _ = ascent_step(mean, mean.params, 0, s, nthread=1)
+    eps = np.random.RandomState(s.seed).randn(3, pathway.N_PARAMS)
+    X = np.concatenate([mean.params + s.sigma * eps, mean.params - s.sigma * eps])
+    by_step = {dt: survival_score(mean, X, s, nthread=1, timestep=dt)[0] for dt in (0.001, 0.00075, 0.0005)}
+    expect = np.array([by_step[dt][r] for r, dt in enumerate([0.001, 0.00075, 0.0005] * 2)])
+    assert np.array_equal(f, expect)
+    assert not np.array_equal(f, by_step[0.001]) and not np.array_equal(f, by_step[0.0005])
+    assert s.to_dict()["spread_steps"] == 3 and "spread_steps" not in AscentSettings().to_dict()
+    with pytest.raises(ValueError, match=r"spread_steps = 1 out of range: 0 or \[2, pairs = 3\]"):
+        AscentSettings(pairs=3, spread_steps=1)
+    with pytest.raises(ValueError, match="fine_pairs = 1 must be 0 with spread_steps"):
+        AscentSettings(pairs=3, spread_steps=2, fine_pairs=1)
