@@ -1,12 +1,13 @@
 """`reflexgait report`: Table 1/2 rows measured from the presets, and figures like the paper's Figs. 2-3."""
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
 import numpy as np
 
-from reflexcore import gait, stability
+from reflexcore import gait, stability, step_size
 from reflexcore.names import MUSCLE_BASES, N_PER_LEG
 from reflexcore.pathway import KEY_OF_BASE
 from reflexcore.preset import list_presets, load_preset, objective_for
@@ -30,8 +31,22 @@ def add_parser(sub) -> None:
     from .cli import add_force, duration_type
     p.add_argument("--duration", type=duration_type(), default=None,
                    help="simulated time (s); default each preset's t_max")
+    p.add_argument("--step-sweep", type=_sweep_count, default=11, metavar="N",
+                   help="also run each preset at N time steps from 1 ms down to 0.5 ms (step_sweep.png and a table; "
+                        "default 11: every 0.05 ms; 0 skips it)")
     add_force(p)
     p.set_defaults(func=run)
+
+
+def _sweep_count(text: str) -> int:
+    """argparse type of --step-sweep: 0 (off) or a count in [2, 101]."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n != 0 and not 2 <= n <= 101:
+        raise argparse.ArgumentTypeError(f"{n} out of range: 0 or [2, 101]")
+    return n
 
 
 def cycle_activations(r, strikes, n=51) -> np.ndarray:
@@ -101,6 +116,43 @@ def figure(name: str, r, s: dict, out: Path) -> Path:
     return path
 
 
+def sweep_figure(rows: list[tuple[str, dict]], out: Path) -> Path:
+    """Write OUT/step_sweep.png (atomically): per preset, the time it lasted and its velocity over whole
+    strides against the time step; a hollow marker is a run that fell. Returns its path."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(15, 5.5), constrained_layout=True)
+    cmap = plt.get_cmap("tab10")
+    for k, (name, s) in enumerate(rows):  # ten colours, then the same with another line style
+        sw, c, ls = s["step_sweep"], cmap(k % 10), ("-", "--", ":")[k // 10 % 3]
+        ms = np.array([r["timestep"] * 1e3 for r in sw])
+        t = np.array([r["t_sim"] for r in sw])
+        v = np.array([np.nan if r["velocity"] is None else r["velocity"] for r in sw])
+        fell = np.array([r["fell"] for r in sw])
+        a1.plot(ms, t, ls, color=c, lw=1.2, label=name)
+        a2.plot(ms, v, ls, color=c, lw=1.2)
+        for ax, y in ((a1, t), (a2, v)):
+            ax.plot(ms[~fell], y[~fell], "o", color=c, ms=5)
+            ax.plot(ms[fell], y[fell], "o", mfc="none", color=c, ms=6)
+    a1.set_ylabel("time it lasted (s)")
+    a2.set_ylabel("velocity over whole strides (m/s)")
+    for ax in (a1, a2):
+        ax.set_xlabel("time step (ms)")
+        ax.invert_xaxis()
+    a1.set_title("How long each preset lasts at each time step (hollow: it fell)")
+    a2.set_title("Its velocity there")
+    a1.legend(fontsize=7, ncol=2, loc="lower left")
+    path = out / "step_sweep.png"
+    try:
+        with atomic_output("--out", path) as tmp:
+            fig.savefig(tmp, dpi=80, format="png")
+    finally:
+        plt.close(fig)
+    return path
+
+
 PROBES = 3  # twin pairs per preset (probe seeds 0, 1, 2: the gait tests' and docs/results.md's)
 
 
@@ -134,7 +186,9 @@ def run(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise OutputError(f"--out {out}: cannot create the folder: {e.strerror}") from None
-    for f in [out / "report.json", *(out / f"{p.name}_cycle.png" for p in presets)]:
+    sweep = args.step_sweep
+    files = [out / "report.json", *(out / f"{p.name}_cycle.png" for p in presets)]
+    for f in files + ([out / "step_sweep.png"] if sweep else []):
         check_output("--out", f, force=args.force)
     rows = []
     for p in presets:
@@ -144,6 +198,8 @@ def run(args) -> int:
         s["figure"] = str(figure(p.name, r, s, out))
         s["figure_note"] = no_cycle_reason(r)
         s.update(twin_report(p, s, obj.t_max))
+        if sweep:
+            s["step_sweep"] = step_size.step_sweep(p, step_size.sweep_steps(sweep), obj.t_max)
         rows.append((p.name, s))
     print("Table 1 (measured; paper's value in brackets)")
     print("| preset | fell | gait | velocity (m/s) | stride length (m) | stride duration (s) | J |")
@@ -171,6 +227,17 @@ def run(args) -> int:
         verdict = "yes" if s["twins_settle"] else ("no: falls itself at %.2f s" % s["t_sim"] if s["fell"] else "no")
         print(f"| {name} | {', '.join(f'{x:.1f}' for x in s['twins_fall_at'])} | "
               f"{', '.join(fmt(g) for g in s['growth_per_stride'])} | {fmt(s['growth_bound'])} | {verdict} |")
+    if sweep:
+        print(f"\nTime steps: each preset run at {sweep} steps from 1 ms down to 0.5 ms over the same time "
+              f"(step_sweep.png); a gait of the physics lasts at every one")
+        print("| preset | lasts at | falls at (step: time) |")
+        print("|---|---|---|")
+        for name, s in rows:
+            sw = s["step_sweep"]
+            falls = [f"{r['timestep'] * 1e3:.3g} ms: {r['t_sim']:.1f} s" for r in sw if r["fell"]]
+            n_last = len(step_size.lasting_steps(sw))
+            print(f"| {name} | {n_last} of {len(sw)} | {', '.join(falls) or '-'} |")
+        sweep_figure(rows, out)
     notes = [(name, s["figure_note"]) for name, s in rows if s["figure_note"]]
     if notes:
         print("\nNo gait-cycle figure (its PNG says so):")

@@ -20,6 +20,7 @@ from .evaluate import evaluate_batch
 from .preset import Preset
 from .simulator import DEFAULT_TIMESTEP, BatchSimulator, default_threads
 from .stability import neighbour_fall_times
+from .step_size import sweep_steps
 from .summary import CURVES, summarize
 
 
@@ -137,7 +138,7 @@ def draw_steps(s: AscentSettings) -> np.ndarray:
     x - sigma eps_i): a pair's two draws share one, so the antithetic difference sees no step-size change."""
     i = np.arange(s.pairs)
     if s.spread_steps:
-        dt = DEFAULT_TIMESTEP * (1.0 - 0.5 * (i % s.spread_steps) / (s.spread_steps - 1))
+        dt = sweep_steps(s.spread_steps)[i % s.spread_steps]
     else:
         dt = np.where(i >= s.pairs - s.fine_pairs, DEFAULT_TIMESTEP / 2, DEFAULT_TIMESTEP)
     return np.tile(dt, 2)

@@ -140,12 +140,13 @@ def test_the_report_tells_a_settled_run_from_an_unstable_hop(tmp_path):
     """`reflexgait report` (its Stability table and report.json, docs/results.md): run_robust's twins all
     last 30 s with every growth below its strides' 30 s bound (0.70), so it settles; hop_fwd's growth
     along each probe is above its bound (0.44), its twins fall before the preset itself does (6.23 s),
-    and it does not."""
+    and it does not. Its time-step sweep (--step-sweep 3: 1, 0.75, 0.5 ms) repeats each row's own run at 1 ms,
+    and hop_fwd falls at every step."""
     import json
     import subprocess
     import sys
-    r = subprocess.run([sys.executable, "-m", "app", "report", "run_robust", "hop_fwd", "--out", str(tmp_path)],
-                       capture_output=True, text=True, timeout=600)
+    r = subprocess.run([sys.executable, "-m", "app", "report", "run_robust", "hop_fwd", "--out", str(tmp_path),
+                        "--step-sweep", "3"], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     rows = json.loads((tmp_path / "report.json").read_text())
     run, hop = rows["run_robust"], rows["hop_fwd"]
@@ -153,3 +154,9 @@ def test_the_report_tells_a_settled_run_from_an_unstable_hop(tmp_path):
     assert min(hop["growth_per_stride"]) > hop["growth_bound"] and max(hop["twins_fall_at"]) < hop["t_sim"], hop
     assert not hop["twins_settle"]
     assert "| run_robust | 30.0, 30.0, 30.0 |" in r.stdout and r.stdout.count("| yes |") == 1, r.stdout
+    for row in (run, hop):
+        sweep = row["step_sweep"]
+        assert [s["timestep"] for s in sweep] == [0.001, 0.00075, 0.0005]
+        assert (sweep[0]["t_sim"], sweep[0]["velocity"], sweep[0]["fell"]) == (row["t_sim"], row["velocity"], row["fell"])
+    assert all(s["fell"] and s["t_sim"] < 10 for s in hop["step_sweep"]), hop["step_sweep"]
+    assert "| hop_fwd | 0 of 3 |" in r.stdout and (tmp_path / "step_sweep.png").stat().st_size > 10_000
