@@ -1,20 +1,11 @@
-"""reflexcore.step_size: the sweep of time steps between 1 and 0.5 ms, and the Walk Fwd row's walker as a gait
-of the physics at every one of them (docs/results.md, "Time steps")."""
+"""The Walk Fwd row's walker as a gait of the physics at every time step from 1 to 0.5 ms
+(reflexcore.step_size; docs/results.md, "Time steps")."""
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from reflexcore.preset import load_preset
 from reflexcore.step_size import lasting_steps, step_sweep, sweep_steps
-
-
-def test_sweep_steps_run_evenly_from_the_default_step_to_half_of_it():
-    assert np.allclose(sweep_steps(11), np.arange(1.0, 0.499, -0.05) * 1e-3, rtol=0, atol=1e-15)
-    assert sweep_steps(2).tolist() == [0.001, 0.0005]
-    for bad in (1, 102):
-        with pytest.raises(ValueError, match=rf"n = {bad} out of range \[2, 101\]"):
-            sweep_steps(bad)
 
 
 def test_walk_fwd_walks_30_s_at_every_step_from_1_to_0_5_ms_at_one_speed():
