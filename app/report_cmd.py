@@ -102,18 +102,21 @@ def cycle_figure(name: str, r, s: dict):
     return fig
 
 
-def figure(name: str, r, s: dict, out: Path) -> Path:
-    """Write the cycle figure of one run to OUT/<name>_cycle.png (atomically); returns its path."""
+def save_png(fig, path: Path, dpi: int) -> Path:
+    """Write a matplotlib Figure to path as PNG (atomically) and close it; returns path."""
     import matplotlib.pyplot as plt
 
-    fig = cycle_figure(name, r, s)
-    path = out / f"{name}_cycle.png"
     try:
         with atomic_output("--out", path) as tmp:
-            fig.savefig(tmp, dpi=90, format="png")
+            fig.savefig(tmp, dpi=dpi, format="png")
     finally:
         plt.close(fig)
     return path
+
+
+def figure(name: str, r, s: dict, out: Path) -> Path:
+    """Write the cycle figure of one run to OUT/<name>_cycle.png (atomically); returns its path."""
+    return save_png(cycle_figure(name, r, s), out / f"{name}_cycle.png", dpi=90)
 
 
 def sweep_figure(rows: list[tuple[str, dict]], out: Path) -> Path:
@@ -144,13 +147,7 @@ def sweep_figure(rows: list[tuple[str, dict]], out: Path) -> Path:
     a1.set_title("How long each preset lasts at each time step (hollow: it fell)")
     a2.set_title("Its velocity there")
     a1.legend(fontsize=7, ncol=2, loc="lower left")
-    path = out / "step_sweep.png"
-    try:
-        with atomic_output("--out", path) as tmp:
-            fig.savefig(tmp, dpi=80, format="png")
-    finally:
-        plt.close(fig)
-    return path
+    return save_png(fig, out / "step_sweep.png", dpi=80)
 
 
 PROBES = 3  # twin pairs per preset (probe seeds 0, 1, 2: the gait tests' and docs/results.md's)
