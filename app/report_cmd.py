@@ -120,33 +120,38 @@ def figure(name: str, r, s: dict, out: Path) -> Path:
 
 
 def sweep_figure(rows: list[tuple[str, dict]], out: Path) -> Path:
-    """Write OUT/step_sweep.png (atomically): per preset, the time it lasted and its velocity over whole
-    strides against the time step; a hollow marker is a run that fell. Returns its path."""
+    """Write OUT/step_sweep.png (atomically): a preset per row, a time step per column; left, the time each
+    run lasted (s); right, its velocity over whole strides less the 1 ms run's (m/s), blank where it fell.
+    Returns its path."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(15, 5.5), constrained_layout=True)
-    cmap = plt.get_cmap("tab10")
-    for k, (name, s) in enumerate(rows):  # ten colours, then the same with another line style
-        sw, c, ls = s["step_sweep"], cmap(k % 10), ("-", "--", ":")[k // 10 % 3]
-        ms = np.array([r["timestep"] * 1e3 for r in sw])
-        t = np.array([r["t_sim"] for r in sw])
-        v = np.array([np.nan if r["velocity"] is None else r["velocity"] for r in sw])
-        fell = np.array([r["fell"] for r in sw])
-        a1.plot(ms, t, ls, color=c, lw=1.2, label=name)
-        a2.plot(ms, v, ls, color=c, lw=1.2)
-        for ax, y in ((a1, t), (a2, v)):
-            ax.plot(ms[~fell], y[~fell], "o", color=c, ms=5)
-            ax.plot(ms[fell], y[fell], "o", mfc="none", color=c, ms=6)
-    a1.set_ylabel("time it lasted (s)")
-    a2.set_ylabel("velocity over whole strides (m/s)")
+    names = [name for name, _ in rows]
+    sweeps = [s["step_sweep"] for _, s in rows]
+    ms = [f"{r['timestep'] * 1e3:.3g}" for r in sweeps[0]]
+    t = np.array([[r["t_sim"] for r in sw] for sw in sweeps])
+    t_max = np.array([s["t_max"] for _, s in rows])
+    v = np.array([[np.nan if r["velocity"] is None or r["fell"] else r["velocity"] for r in sw] for sw in sweeps])
+    dv = v - v[:, :1]
+    h = 1.2 + 0.32 * len(rows)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(15, h), constrained_layout=True)
+    im1 = a1.imshow(t / t_max[:, None], cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
+    im2 = a2.imshow(dv, cmap="coolwarm", vmin=-0.15, vmax=0.15, aspect="auto")
+    for i in range(len(rows)):
+        for j in range(len(ms)):
+            lasted = not sweeps[i][j]["fell"]
+            a1.text(j, i, "ok" if lasted else f"{t[i, j]:.1f}", ha="center", va="center", fontsize=7)
+            if np.isfinite(dv[i, j]):
+                a2.text(j, i, f"{dv[i, j]:+.2f}", ha="center", va="center", fontsize=7)
     for ax in (a1, a2):
+        ax.set_xticks(range(len(ms)), ms)
+        ax.set_yticks(range(len(names)), names)
         ax.set_xlabel("time step (ms)")
-        ax.invert_xaxis()
-    a1.set_title("How long each preset lasts at each time step (hollow: it fell)")
-    a2.set_title("Its velocity there")
-    a1.legend(fontsize=7, ncol=2, loc="lower left")
+    a1.set_title("Time each run lasted (s; ok: the whole run)")
+    a2.set_title("Velocity over whole strides minus the 1 ms run's (m/s; blank: it fell)")
+    fig.colorbar(im1, ax=a1, label="fraction of the run lasted", shrink=0.8)
+    fig.colorbar(im2, ax=a2, label="m/s", shrink=0.8)
     return save_png(fig, out / "step_sweep.png", dpi=80)
 
 
