@@ -15,9 +15,12 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from . import pathway
-from .evaluate import TRACK_DT, evaluate_batch
+from .evaluate import evaluate_batch
 from .preset import Preset
 from .simulator import DEFAULT_TIMESTEP
+
+
+MIN_WINDOW = 1.0  # s: the shortest speed window, speed_from to duration
 
 
 @dataclass(frozen=True)
@@ -46,9 +49,9 @@ class CreepSettings:
             v = getattr(self, name)
             if not lo <= v <= hi:
                 raise ValueError(f"{name} = {v} out of range [{lo:g}, {hi:g}]")
-        if not 0 <= self.speed_from <= self.duration - 2 * TRACK_DT:
-            raise ValueError(f"speed_from = {self.speed_from} out of range [0, duration - {2 * TRACK_DT:g} = "
-                             f"{self.duration - 2 * TRACK_DT:g}] s")
+        if not 0 < self.speed_from <= self.duration - MIN_WINDOW:
+            raise ValueError(f"speed_from = {self.speed_from} out of range (0, duration - {MIN_WINDOW:g} = "
+                             f"{self.duration - MIN_WINDOW:g}] s")
         if self.step == 0 and self.sigma == 0:
             raise ValueError("step and sigma are both 0: the creep would not move")
 
@@ -61,12 +64,11 @@ class CreepSettings:
 
 
 def late_speed(preset: Preset, X: np.ndarray, s: CreepSettings, timestep: float, nthread: int | None = None):
-    """(speed m/s of the COM from speed_from to duration, nan where the run ended early; alive (N,) bool)
-    of every row of X from the preset's start."""
-    ev = evaluate_batch(np.atleast_2d(X), preset, duration=s.duration, timestep=timestep, nthread=nthread)
-    i0, i1 = round(s.speed_from / TRACK_DT), round(s.duration / TRACK_DT)
-    v = (ev.com_track[:, i1] - ev.com_track[:, i0]) / (TRACK_DT * (i1 - i0))
-    return v, ev.t_sim >= s.duration - 1e-6
+    """(speed m/s of the COM from speed_from to duration, the same late speed as tunability and the search
+    measure; alive (N,) bool: lasted the run) of every row of X from the preset's start."""
+    ev = evaluate_batch(np.atleast_2d(X), preset, duration=s.duration, timestep=timestep, nthread=nthread,
+                        late_from=s.speed_from)
+    return ev.late_distance / (s.duration - s.speed_from), ev.t_sim >= s.duration - 1e-6
 
 
 def speed_gradient(preset: Preset, x: np.ndarray, s: CreepSettings, nthread: int | None = None,

@@ -79,11 +79,12 @@ def test_creep_round_stays_put_when_nothing_survives():
 
 @pytest.mark.parametrize("field, value, message", [
     ("candidates", 0, "candidates = 0 out of range [1, 10000]"),
-    ("speed_from", 3.5, "speed_from = 3.5 out of range [0, duration - 1 = 3] s"),
+    ("speed_from", 3.5, "speed_from = 3.5 out of range (0, duration - 1 = 3] s"),
+    ("speed_from", 0.0, "speed_from = 0.0 out of range (0, duration - 1 = 3] s"),
     ("h", 0.5, "h = 0.5 out of range [1e-06, 0.1]"),
 ])
 def test_settings_name_the_field_and_its_range(field, value, message):
-    with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]").replace("(", r"\(").replace(")", r"\)")):
         CreepSettings(**{**SHORT, field: value})
 
 
