@@ -18,6 +18,7 @@ TOPICS = (
     "optimise",  # (Progress, text) the optimisation's state
     "rerun",     # (markdown) the Rerun viewer's link
     "robustness",  # (markdown) the largest push the gait survives (app.ui.robustness)
+    "step_check",  # (markdown) how the run lasts at the step sweep's time steps (app.ui.step_check)
     "tick",      # () three times a second: views put back widgets that disagree with the server
     "muscle",    # (markdown) the muscle last clicked in the 3D view
 )

@@ -134,6 +134,7 @@ class Panels:
         events.subscribe("rerun", content(self.rerun_md))
         events.subscribe("muscle", content(self.muscle_md))
         events.subscribe("robustness", content(self.robust_md))
+        events.subscribe("step_check", content(self.steps_md))
         events.subscribe("final", self.cycle.show)
         events.subscribe("reference", self.plots.set_reference)
         events.subscribe("tick", self.reconcile)
@@ -371,6 +372,11 @@ class Panels:
                                               "heel strike), in the background")
         self.robust_md = gui.add_markdown("")
         self._button(self.robust_btn, lambda c: app.find_robustness())
+        self.steps_btn = gui.add_button("Check it at 11 time steps (1 to 0.5 ms)", icon=viser.Icon.RULER_MEASURE,
+                                        hint="the run without its push at every 0.05 ms from 1 ms down to 0.5 ms, in "
+                                             "the background: a gait of the physics lasts at each")
+        self.steps_md = gui.add_markdown("")
+        self._button(self.steps_btn, lambda c: app.check_time_steps())
 
     # -- optimise --
     def _build_optimise(self) -> None:

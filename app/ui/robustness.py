@@ -6,10 +6,10 @@ thread (a newer request abandons the running one).
 from __future__ import annotations
 
 import dataclasses
-import threading
 from dataclasses import dataclass
 from typing import Callable
 
+from .background import LatestJob
 from .push import Push
 from .sim import pushable_simulator, step_with_push
 from .tuner_state import Snapshot
@@ -101,49 +101,25 @@ class RobustnessProbe:
 
     def __init__(self, on_update: Callable[[int, Robustness], None]):
         self.on_update = on_update
-        self._cond = threading.Condition()
-        self._pending: tuple[int, Snapshot, object, str] | None = None
-        self._stopping = False
-        self._cancelled = False
         self._sims: dict = {}
-        self._thread = threading.Thread(target=self._loop, name="reflexgait-robustness", daemon=True)
-        self._thread.start()
+        self._worker = LatestJob("reflexgait-robustness")
 
     def request(self, generation: int, snap: Snapshot, rollout, body: str) -> None:
-        with self._cond:
-            self._pending = (generation, snap, rollout, body)
-            self._cancelled = False
-            self._cond.notify_all()
+        def job(superseded):
+            try:
+                self._run(generation, snap, rollout, body, superseded)
+            except Exception as e:  # noqa: BLE001 - report, never die
+                self.on_update(generation, Robustness(body, message=f"robustness failed: {type(e).__name__}: {e}"))
+        self._worker.request(job)
 
     def cancel(self) -> None:
         """Abandon the running bisection (the settings it was for have changed)."""
-        with self._cond:
-            self._cancelled = True
+        self._worker.cancel()
 
     def stop(self) -> None:
-        with self._cond:
-            self._stopping = True
-            self._cond.notify_all()
-        self._thread.join(timeout=5)
+        self._worker.stop()
 
-    def _superseded(self) -> bool:
-        return self._pending is not None or self._stopping or self._cancelled
-
-    def _loop(self) -> None:
-        while True:
-            with self._cond:
-                while self._pending is None and not self._stopping:
-                    self._cond.wait()
-                if self._stopping:
-                    return
-                gen, snap, rollout, body = self._pending
-                self._pending = None
-            try:
-                self._run(gen, snap, rollout, body)
-            except Exception as e:  # noqa: BLE001 - report, never die
-                self.on_update(gen, Robustness(body, message=f"robustness failed: {type(e).__name__}: {e}"))
-
-    def _run(self, gen: int, snap: Snapshot, rollout, body: str) -> None:
+    def _run(self, gen: int, snap: Snapshot, rollout, body: str, superseded: Callable[[], bool]) -> None:
         res = Robustness(body)
         t = push_phase(rollout)
         if t is None or (rollout.fell and float(rollout.t_sim) < t + AFTER_S):
@@ -160,8 +136,8 @@ class RobustnessProbe:
                 res.survived[name], res.fell[name] = lo, hi
                 res.runs += 1
                 self.on_update(gen, res)
-            lo, hi = largest_push(snap, body, direction, t, self._superseded, step, sim=sim)
-            if self._superseded():
+            lo, hi = largest_push(snap, body, direction, t, superseded, step, sim=sim)
+            if superseded():
                 return
             res.survived[name], res.fell[name] = lo, hi
         res.done = True

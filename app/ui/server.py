@@ -35,6 +35,7 @@ from .playback import TRANSPORT, Playback, end_text, sample_index
 from .push import BODIES, DURATION_RANGE, FORCE_MAX, Push, check_push, recovery_text
 from .rerun_viewer import RerunViewer
 from .robustness import RobustnessProbe
+from .step_check import StepCheckProbe
 from .run_summary import RunSummary
 from .scene import GaitScene
 from .sim import RECORD_DT, SimRunner, SimUpdate
@@ -125,6 +126,7 @@ class TunerApp:
         self.opt_form = OptimizeForm(duration=min(10.0, self.state.objective.t_max))
         self.push_form = dict(body="torso", force=200.0, direction=0.0, start=2.0, duration=0.2)
         self.robustness = None  # app.ui.robustness.Robustness of the current settings, once asked
+        self.step_check = None  # app.ui.step_check.StepCheck of the current settings, once asked
         self.reference = None   # (rollout, RunSummary, label) of a pinned run B
         self._own_workdir = workdir is None
         self.workdir = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix="reflexgait-serve-"))
@@ -159,6 +161,7 @@ class TunerApp:
 
         self.runner = SimRunner(self._on_sim_update)
         self.probe = RobustnessProbe(self._on_robustness)
+        self.step_probe = StepCheckProbe(self._on_step_check)
         self._restart()
         self._closing = threading.Event()
         self._render_thread = threading.Thread(target=self._render_loop, name="reflexgait-render", daemon=True)
@@ -250,6 +253,8 @@ class TunerApp:
             self.events.emit("status", "")  # a message about the old run ("Fell at ...") goes with it
             self.events.emit("robustness", "")
             self.probe.cancel()
+            self.events.emit("step_check", "")
+            self.step_probe.cancel()
             self.events.emit("dirty", self.state.dirty_text())
             self.events.emit("changes", self.state.changes_markdown(), self.undo_depth())
             self.events.emit("summary", "*simulating…*" if self.warmup.ready or self.runner.warm else
@@ -466,6 +471,23 @@ class TunerApp:
         self.robustness = None
         self.probe.request(self.state.generation, snap, self.rollout, self.push_form["body"])
         self.events.emit("robustness", "*robustness: starting…*")
+
+    @_locked
+    def check_time_steps(self) -> None:
+        """Start the current run (without its push) at the step sweep's time steps, in the background."""
+        if self.rollout is None or not self.final:
+            raise InputError("wait for the full run first")
+        snap = dataclasses.replace(self.state.snapshot(), push=None)
+        self.step_check = None
+        self.step_probe.request(self.state.generation, snap, float(snap.objective.t_max))
+        self.events.emit("step_check", "*time steps: starting…*")
+
+    def _on_step_check(self, generation: int, res) -> None:
+        with self.lock:
+            if generation != self.state.generation:
+                return  # the settings changed since
+            self.step_check = res
+            self.events.emit("step_check", res.text())
 
     def _on_robustness(self, generation: int, res) -> None:
         with self.lock:
@@ -790,6 +812,7 @@ class TunerApp:
         self._render_thread.join(timeout=3)
         self.runner.stop()
         self.probe.stop()
+        self.step_probe.stop()
         self.optimizer.close()
         self.stop_rerun_web()
         if self._own_workdir:

@@ -811,8 +811,8 @@ def test_changes_undo_redo_and_objective_in_the_page(page, tuner, fresh):
 
 
 def test_gait_cycle_chart_and_robustness(page, tuner, fresh):
-    """The mean cycle against the human curves with R (the numbers of reflexcore.summary), and the
-    largest push the gait survives, found in the background."""
+    """The mean cycle against the human curves with R (the numbers of reflexcore.summary), the
+    largest push the gait survives, found in the background, and how the run lasts at 11 time steps."""
     server, app = tuner
     wait_for(lambda: app.final and app.panels.cycle.data is not None, 90, "the full run's cycle chart")
     open_tab(page, "Plots")
@@ -837,4 +837,13 @@ def test_gait_cycle_chart_and_robustness(page, tuner, fresh):
     page.get_by_text("Largest push survived").scroll_into_view_if_needed()
     time.sleep(0.5)
     docs_shot(page, "robustness")
+    page.get_by_role("button", name="Check it at 11 time steps (1 to 0.5 ms)").click()
+    wait_for(lambda: app.step_check is not None and app.step_check.done, 400, "the time-step check")
+    chk = app.step_check
+    assert len(chk.steps) == 11 and not chk.fell[0]  # walk_fwd_mujoco walks its 1 ms run
+    lasting = f"lasts at {chk.fell.count(False)} of 11"
+    wait_for(lambda: lasting in page.locator("body").inner_text(), what="the time-step readout")
+    page.locator("p", has_text=lasting).first.scroll_into_view_if_needed()
+    time.sleep(0.5)
+    docs_shot(page, "time_steps")
     open_tab(page, "Tune")

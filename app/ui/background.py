@@ -1,0 +1,50 @@
+"""One background thread per readout that runs only the latest request: a newer request, cancel() or
+stop() supersedes the running job, which polls `superseded()` between its simulations and returns."""
+from __future__ import annotations
+
+import threading
+from typing import Callable
+
+Job = Callable[[Callable[[], bool]], None]  # job(superseded)
+
+
+class LatestJob:
+    """Runs the most recently requested job on its own daemon thread, one at a time."""
+
+    def __init__(self, name: str):
+        self._cond = threading.Condition()
+        self._pending: Job | None = None
+        self._stopping = False
+        self._cancelled = False
+        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
+        self._thread.start()
+
+    def request(self, job: Job) -> None:
+        with self._cond:
+            self._pending = job
+            self._cancelled = False
+            self._cond.notify_all()
+
+    def cancel(self) -> None:
+        """Abandon the running job (the settings it was for have changed)."""
+        with self._cond:
+            self._cancelled = True
+
+    def stop(self) -> None:
+        with self._cond:
+            self._stopping = True
+            self._cond.notify_all()
+        self._thread.join(timeout=5)
+
+    def superseded(self) -> bool:
+        return self._pending is not None or self._stopping or self._cancelled
+
+    def _loop(self) -> None:
+        while True:
+            with self._cond:
+                while self._pending is None and not self._stopping:
+                    self._cond.wait()
+                if self._stopping:
+                    return
+                job, self._pending = self._pending, None
+            job(self.superseded)
