@@ -220,7 +220,16 @@ def test_report_writes_figures_and_refuses_to_replace_them(tmp_path):
     err = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(err) == 1 and "exists; add --force" in err[0], err
     cli("report", "initial_mean", "--duration", "1", "--out", str(out), "--force")
-    assert sorted(p.name for p in out.iterdir()) == ["initial_mean_cycle.png", "report.json"]
+    assert sorted(p.name for p in out.iterdir()) == ["initial_mean_cycle.png", "report.json", "step_sweep.png"]
+    # the step sweep alone is refused too, before any simulation; --step-sweep 0 writes no sweep
+    (out / "report.json").unlink()
+    (out / "initial_mean_cycle.png").unlink()
+    r = cli("report", "initial_mean", "--duration", "1", "--out", str(out), check=False)
+    assert r.returncode == 2 and "step_sweep.png: exists; add --force" in r.stderr and not (out / "report.json").exists()
+    other = tmp_path / "rep0"
+    cli("report", "initial_mean", "--duration", "1", "--out", str(other), "--step-sweep", "0")
+    assert sorted(p.name for p in other.iterdir()) == ["initial_mean_cycle.png", "report.json"]
+    assert "step_sweep" not in json.loads((other / "report.json").read_text())["initial_mean"]
 
 
 def test_cycle_figure_has_curves_only_when_there_is_a_cycle():
