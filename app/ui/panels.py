@@ -15,6 +15,7 @@ from reflexcore.pathway import DELAY, MUSCLE_KEYS, PARAMS, SOURCES, TARGETS
 
 from .playback import TRANSPORT
 from .push import BODIES, DURATION_RANGE, FORCE_MAX
+from .step_check import N_STEPS as STEP_CHECK_STEPS
 from .tuner_state import OBJECTIVE_CHOICES, OptimizeForm, param_label
 from .validation import (SPEED_RANGE, InputError, check_choice, check_param, check_position, check_speed, check_velocity,
                          position_range, velocity_range)
@@ -372,7 +373,8 @@ class Panels:
                                               "heel strike), in the background")
         self.robust_md = gui.add_markdown("")
         self._button(self.robust_btn, lambda c: app.find_robustness())
-        self.steps_btn = gui.add_button("Check it at 11 time steps (1 to 0.5 ms)", icon=viser.Icon.RULER_MEASURE,
+        self.steps_btn = gui.add_button(f"Check it at {STEP_CHECK_STEPS} time steps (1 to 0.5 ms)",
+                                        icon=viser.Icon.RULER_MEASURE,
                                         hint="the run without its push at every 0.05 ms from 1 ms down to 0.5 ms, in "
                                              "the background: a gait of the physics lasts at each")
         self.steps_md = gui.add_markdown("")

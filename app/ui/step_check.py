@@ -19,28 +19,32 @@ CHUNK = 2000    # steps between checks for a newer request
 
 @dataclass
 class StepCheck:
-    """Result so far: per time step run (s) its time lasted (s), whether it fell and its velocity over whole
-    strides (m/s, nan without one)."""
+    """Result so far of a check at n time steps: per step run (s) its time lasted (s), whether it fell and its
+    velocity over whole strides (m/s, nan without one); done once all n have run (or it failed: message)."""
     t_end: float
+    n: int = N_STEPS
     steps: list = field(default_factory=list)
     t_sim: list = field(default_factory=list)
     fell: list = field(default_factory=list)
     velocity: list = field(default_factory=list)
-    done: bool = False
     message: str = ""
+
+    @property
+    def done(self) -> bool:
+        return bool(self.message) or len(self.steps) == self.n
 
     def text(self) -> str:
         if self.message:
             return self.message
-        n, falls = len(self.steps), [(dt, t) for dt, t, f in zip(self.steps, self.t_sim, self.fell) if f]
-        head = (f"**Time steps** (the run's {self.t_end:g} s at each of {N_STEPS} from 1 ms down to 0.5 ms): "
-                f"lasts at {n - len(falls)} of {n}")
+        k, falls = len(self.steps), [(dt, t) for dt, t, f in zip(self.steps, self.t_sim, self.fell) if f]
+        head = (f"**Time steps** (the run's {self.t_end:g} s at each of {self.n} from 1 ms down to 0.5 ms): "
+                f"lasts at {k - len(falls)} of {k}")
         tail = "; falls at " + ", ".join(f"{dt * 1e3:.3g} ms ({t:.1f} s)" for dt, t in falls) if falls else ""
         verdict = ""
         if self.done:
             verdict = (" — a gait at every step" if not falls else
                        " — a trajectory of some steps, not a gait of the physics")
-        return head + tail + verdict + ("" if self.done else f" <small>({n} of {N_STEPS} run)</small>")
+        return head + tail + verdict + ("" if self.done else f" <small>({k} of {self.n} run)</small>")
 
 
 def run_at(snap: Snapshot, t_end: float, dt: float, superseded: Callable[[], bool]):
@@ -58,7 +62,7 @@ def run_at(snap: Snapshot, t_end: float, dt: float, superseded: Callable[[], boo
 def check_steps(snap: Snapshot, t_end: float, superseded: Callable[[], bool],
                 on_update: Callable[[StepCheck], None], n: int = N_STEPS) -> StepCheck | None:
     """Run the snapshot at n steps from 1 ms down to 0.5 ms, on_update after each; None once superseded."""
-    res = StepCheck(t_end)
+    res = StepCheck(t_end, n)
     for dt in sweep_steps(n):
         out = run_at(snap, t_end, float(dt), superseded)
         if out is None:
@@ -67,7 +71,6 @@ def check_steps(snap: Snapshot, t_end: float, superseded: Callable[[], bool],
         res.t_sim.append(out[0])
         res.fell.append(out[1])
         res.velocity.append(out[2])
-        res.done = len(res.steps) == n
         on_update(res)
     return res
 
@@ -84,8 +87,7 @@ class StepCheckProbe:
             try:
                 check_steps(snap, t_end, superseded, lambda res: self.on_update(generation, res))
             except Exception as e:  # noqa: BLE001 - report, never die
-                self.on_update(generation, StepCheck(t_end, done=True,
-                                                     message=f"time-step check failed: {type(e).__name__}: {e}"))
+                self.on_update(generation, StepCheck(t_end, message=f"time-step check failed: {type(e).__name__}: {e}"))
         self._worker.request(job)
 
     def cancel(self) -> None:

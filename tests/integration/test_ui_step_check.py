@@ -27,7 +27,7 @@ def test_check_steps_repeats_the_step_sweeps_runs_and_names_the_falls():
     assert np.allclose(res.velocity, [r["velocity"] for r in ref], rtol=0, atol=1e-9)
     assert res.fell == [False, True, False], res
     text = res.text()
-    assert text.startswith("**Time steps** (the run's 12 s at each of 11 from 1 ms down to 0.5 ms): lasts at 2 of 3")
+    assert text.startswith("**Time steps** (the run's 12 s at each of 3 from 1 ms down to 0.5 ms): lasts at 2 of 3")
     assert f"falls at 0.75 ms ({res.t_sim[1]:.1f} s)" in text and "not a gait of the physics" in text
 
 
