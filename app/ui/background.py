@@ -1,11 +1,13 @@
 """One background thread per readout that runs only the latest request: a newer request, cancel() or
-stop() supersedes the running job, which polls `superseded()` between its simulations and returns."""
+stop() supersedes the running job, which polls `superseded()` between its simulations and returns. A job
+that raises is reported through its on_error and the thread lives on."""
 from __future__ import annotations
 
 import threading
 from typing import Callable
 
 Job = Callable[[Callable[[], bool]], None]  # job(superseded)
+OnError = Callable[[Exception], None]
 
 
 class LatestJob:
@@ -13,15 +15,15 @@ class LatestJob:
 
     def __init__(self, name: str):
         self._cond = threading.Condition()
-        self._pending: Job | None = None
+        self._pending: tuple[Job, OnError] | None = None
         self._stopping = False
         self._cancelled = False
         self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
         self._thread.start()
 
-    def request(self, job: Job) -> None:
+    def request(self, job: Job, on_error: OnError) -> None:
         with self._cond:
-            self._pending = job
+            self._pending = (job, on_error)
             self._cancelled = False
             self._cond.notify_all()
 
@@ -46,5 +48,8 @@ class LatestJob:
                     self._cond.wait()
                 if self._stopping:
                     return
-                job, self._pending = self._pending, None
-            job(self.superseded)
+                (job, on_error), self._pending = self._pending, None
+            try:
+                job(self.superseded)
+            except Exception as e:  # noqa: BLE001 - report, never die
+                on_error(e)

@@ -105,12 +105,9 @@ class RobustnessProbe:
         self._worker = LatestJob("reflexgait-robustness")
 
     def request(self, generation: int, snap: Snapshot, rollout, body: str) -> None:
-        def job(superseded):
-            try:
-                self._run(generation, snap, rollout, body, superseded)
-            except Exception as e:  # noqa: BLE001 - report, never die
-                self.on_update(generation, Robustness(body, message=f"robustness failed: {type(e).__name__}: {e}"))
-        self._worker.request(job)
+        self._worker.request(
+            lambda superseded: self._run(generation, snap, rollout, body, superseded),
+            lambda e: self.on_update(generation, Robustness(body, message=f"robustness failed: {type(e).__name__}: {e}")))
 
     def cancel(self) -> None:
         """Abandon the running bisection (the settings it was for have changed)."""

@@ -83,12 +83,9 @@ class StepCheckProbe:
         self._worker = LatestJob("reflexgait-step-check")
 
     def request(self, generation: int, snap: Snapshot, t_end: float) -> None:
-        def job(superseded):
-            try:
-                check_steps(snap, t_end, superseded, lambda res: self.on_update(generation, res))
-            except Exception as e:  # noqa: BLE001 - report, never die
-                self.on_update(generation, StepCheck(t_end, message=f"time-step check failed: {type(e).__name__}: {e}"))
-        self._worker.request(job)
+        self._worker.request(
+            lambda superseded: check_steps(snap, t_end, superseded, lambda res: self.on_update(generation, res)),
+            lambda e: self.on_update(generation, StepCheck(t_end, message=f"time-step check failed: {type(e).__name__}: {e}")))
 
     def cancel(self) -> None:
         self._worker.cancel()
