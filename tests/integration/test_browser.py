@@ -121,11 +121,56 @@ def open_tab(page, name: str) -> None:
     page.get_by_role("tab", name=name).click()
 
 
-def expand(page, title: str) -> None:
-    """Open a GUI folder by (the start of) its title, if closed."""
-    head = page.get_by_text(title, exact=False).first
+def _folder_head(page, title: str):
+    """A GUI folder's label (the clickable bar) by its title, or the start of it."""
+    return page.get_by_text(title, exact=title == "View").first
+
+
+def _is_open(head) -> bool:
+    """A viser folder shows a chevron up while open, down while closed (the React state, not the
+    animation): a test can set a folder's state whatever an earlier, failed test left."""
+    return head.locator("svg.tabler-icon-chevron-up").count() > 0
+
+
+def wait_still(loc, what: str = "the layout", timeout: float = 10.0) -> None:
+    """Until loc's box is the same in three looks 0.1 s apart (a folder's open or close animation has
+    ended), so a click lands where the element is, on a slow machine too."""
+    boxes = []
+
+    def still():
+        boxes.append(loc.bounding_box() if loc.count() else None)
+        time.sleep(0.1)
+        return len(boxes) >= 3 and boxes[-1] == boxes[-2] == boxes[-3]
+    wait_for(still, timeout, f"{what} to stop moving", interval=0.0)
+
+
+def set_folder(page, title: str, opened: bool) -> None:
+    """Open (or close) a GUI folder by its title, whatever its state, and wait for its animation."""
+    head = _folder_head(page, title)
     head.scroll_into_view_if_needed()
-    head.click()
+    if _is_open(head) != opened:
+        head.click()
+        wait_for(lambda: _is_open(head) == opened, 10, f"the folder {title!r} to {'open' if opened else 'close'}")
+    wait_still(head.locator("xpath=following-sibling::*[1]"), f"the folder {title!r}")
+
+
+def camera_still(client, timeout: float = 10.0) -> None:
+    """Until the tab's camera (as its page last reported it) is the same in three looks 0.2 s apart."""
+    seen = []
+
+    def still():
+        seen.append(np.array(client.camera.position))
+        time.sleep(0.2)
+        return len(seen) >= 3 and np.allclose(seen[-1], seen[-2]) and np.allclose(seen[-2], seen[-3])
+    wait_for(still, timeout, "the camera to stop moving", interval=0.0)
+
+
+def expand(page, title: str) -> None:
+    set_folder(page, title, True)
+
+
+def collapse(page, title: str) -> None:
+    set_folder(page, title, False)
 
 
 def type_number(loc, value) -> None:
@@ -184,7 +229,7 @@ def test_slider_edit_changes_parameter_and_preview(page, tuner, fresh, screensho
     page.get_by_role("button", name="Reset SOL").click()
     wait_for(lambda: not app.state.dirty, what="reset SOL")
     wait_for(lambda: "matches preset" in page.locator("body").inner_text(), what="the clean marker")
-    expand(page, "SOL · soleus")  # close again
+    collapse(page, "SOL · soleus")
 
 
 def test_switching_presets_resets(page, tuner, fresh, screenshots_dir):
@@ -260,7 +305,7 @@ def test_initial_angle_edit_restarts(page, tuner, fresh):
     assert snap.coords[4] == pytest.approx(np.radians(-35.5))
     wait_for(lambda: app.preview is not None, 30, "the restarted preview")
     assert "1 initial value" in app.state.dirty_text()
-    expand(page, "Initial state")
+    collapse(page, "Initial state")
 
 
 def test_play_pause_and_fall_stops_playback(page, tuner, fresh, screenshots_dir):
@@ -545,19 +590,21 @@ def test_sliders_are_named_and_arrow_keys_stay_on_them(page, tuner, fresh):
     time.sleep(0.8)
     page.keyboard.up("ArrowLeft")
     wait_for(lambda: not np.allclose(client.camera.position, cam0, atol=1e-3), what="the camera to turn")
-    expand(page, "SOL · soleus")
+    collapse(page, "SOL · soleus")
     app.reset_all()
+    camera_still(client)  # the turn's smoothing has ended: nothing the page sends later can undo the view
     # the camera presets put it back; a screenshot of the 3D view downloads as PNG
-    page.get_by_text("View", exact=True).first.click()
+    expand(page, "View")
     page.get_by_role("button", name="Front", exact=True).click()
-    wait_for(lambda: client.camera.position[0] > 2.0, what="the front view")
+    wait_for(lambda: client.camera.position[0] > 2.0,
+             what=lambda: f"the front view (camera at {np.round(client.camera.position, 2)}, notes {app.notes})")
     page.get_by_role("button", name="Side", exact=True).click()
     wait_for(lambda: np.allclose(client.camera.position, (0.4, -2.9, 1.15), atol=1e-3), what="the side view")
     with page.expect_download(timeout=60000) as dl:
         page.get_by_role("button", name="Screenshot of the 3D view (PNG)").click()
     png = dl.value.path().read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
-    page.get_by_text("View", exact=True).first.click()
+    collapse(page, "View")
 
 
 def muscle_pixels(png: bytes) -> np.ndarray:
@@ -601,7 +648,7 @@ def test_muscles_visible_through_the_bones_and_named_on_click(page, tuner, fresh
     canvas = page.locator("canvas").first
     time.sleep(1.5)
     on = muscle_pixels(canvas.screenshot(path=str(screenshots_dir / "muscles_on.png")))
-    page.get_by_text("View", exact=True).first.click()
+    expand(page, "View")
     page.get_by_label("Muscles").first.click()
     wait_for(lambda: not sc.show_muscles, what="muscles off")
     time.sleep(1.5)
@@ -629,7 +676,7 @@ def test_muscles_visible_through_the_bones_and_named_on_click(page, tuner, fresh
     assert sc.muscles.label.visible and sc.muscles.label.text.startswith(name)
     time.sleep(1.0)
     docs_shot(page, "muscles_visible")
-    page.get_by_text("View", exact=True).first.click()
+    collapse(page, "View")
     app.set_overlay("grf", True)
     sc.muscles.select(None)
     app.set_camera(client, "Side")
@@ -804,9 +851,9 @@ def test_changes_undo_redo_and_objective_in_the_page(page, tuner, fresh):
              what="the slider to follow the undo")
     page.get_by_role("button", name="Redo", exact=True).click()
     wait_for(lambda: app.state.value("c.GLU") == 0.33, what="redo")
-    expand(page, "Objective")
-    expand(page, "Changes from the preset")
-    expand(page, "GLU · gluteus")
+    collapse(page, "Objective")
+    collapse(page, "Changes from the preset")
+    collapse(page, "GLU · gluteus")
     app.reset_all()
 
 
@@ -825,7 +872,7 @@ def test_gait_cycle_chart_and_robustness(page, tuner, fresh):
     page.evaluate("() => [...document.querySelectorAll('.uplot')].pop().scrollIntoView({block: 'center'})")
     time.sleep(1.0)
     docs_shot(page, "gait_cycle_vs_human")
-    expand(page, "Gait cycle vs human")
+    collapse(page, "Gait cycle vs human")
     open_tab(page, "Push")
     page.get_by_role("button", name="Find the largest push it survives").click()
     wait_for(lambda: app.robustness is not None and app.robustness.done, 400, "the bisection")

@@ -25,14 +25,16 @@ CAMERA = _messages.ViewerCameraMessage((1.0, 0.0, 0.0, 0.0), (0.0, -3.0, 1.0), 1
                                        (0.0, 0.0, 0.8), (0.0, 0.0, 1.0))
 
 
-def wait_for(pred, timeout: float = 20.0, what: str = "condition", interval: float = 0.02):
+def wait_for(pred, timeout: float = 20.0, what="condition", interval: float = 0.02):
+    """pred()'s first true value within timeout s; else an AssertionError naming what (a string, or a
+    function of no arguments that describes the state at the time out)."""
     t0 = time.time()
     while time.time() - t0 < timeout:
         v = pred()
         if v:
             return v
         time.sleep(interval)
-    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what() if callable(what) else what}")
 
 
 class RawClient:
