@@ -410,9 +410,33 @@ def test_the_hunt_crossley_backward_walker_walks_30_s_at_three_step_sizes():
     relaxed muscle start, every candidate of its contact step at 1 and 0.5 ms (--both-steps). It walks 30 s
     there at 1, 0.5 and 0.25 ms, backwards in the walk class at -1.05 m/s or faster (measured -1.10; the row's
     -1.20 +- 0.05 is not met), its twins along three probes grow slower per stride than the 30 s bound, and
-    at least 5 of the gait test's 8 nudges walk on. walk_bkw's parameters fall within 2 s on this physics."""
+    at least 5 of the gait test's 8 nudges walk on. walk_bkw_mujoco's parameters fall within 2 s on this physics."""
     from reflexcore.physics import Physics
-    _backward_walker("walk_bkw_hc", Physics("hunt_crossley", "hyfydy", "relaxed"), -1.05, 5, "walk_bkw")
+    _backward_walker("walk_bkw_hc", Physics("hunt_crossley", "hyfydy", "relaxed"), -1.05, 5, "walk_bkw_mujoco")
+
+
+def test_walk_bkw_is_a_limit_cycle_of_the_default_step_slowed_from_walk_bkw_long():
+    """walk_bkw (README, 'Gait presets'), the Walk Bkw row's preset (test_preset_meets_its_row: 30 s, walk class,
+    -1.20 +- 0.05 m/s): walk_bkw_long climbed for survival under parameter noise at 1 ms with a speed target inside
+    the row's band. On the paper's whole physics its twins along three probes grow slower per stride than the 30 s
+    bound, at least 6 of the gait test's 8 nudges walk on, and walk_bkw_long itself walks faster than the band, so
+    the climb is what brought it in. It is a gait of the 1 ms model: at 0.5 ms it falls within 5 s (measured
+    2.6 s; docs/results.md, 'Time steps'). walk_bkw_mujoco, the row's walker on MuJoCo's contact, still meets
+    the row there, and each falls within 2 s on the other's physics."""
+    from reflexcore import stability
+    from reflexcore.evaluate import evaluate_batch
+    from reflexcore.physics import PAPER
+    p = _found_on("walk_bkw", PAPER, "walk_bkw")
+    s = _thirty_s("walk_bkw")
+    tw = stability.preset_twins(p, 30.0, probes=3)
+    assert np.all(tw.growth < stability.growth_bound(30.0, abs(s["stride_duration"]))), tw.growth
+    assert _survivors("walk_bkw") >= 6
+    assert _thirty_s("walk_bkw_long")["velocity"] < -1.25
+    assert evaluate_batch(p.params[None], p, timestep=0.0005).t_sim[0] < 5.0
+    old = _thirty_s("walk_bkw_mujoco")
+    assert not old["fell"] and old["gait"] == "walk" and abs(old["velocity"] + 1.20) <= 0.05, old
+    _parent_falls(p, "walk_bkw_mujoco")
+    _parent_falls(load_preset("walk_bkw_mujoco"), "walk_bkw")
 
 
 def test_each_run_runs_on_its_own_physics_only():

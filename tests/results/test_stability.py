@@ -94,12 +94,12 @@ def test_walk_fwd_robust_keeps_walking_from_twin_starts_and_walk_fwd_mujoco_does
 
 
 def test_the_backward_walker_settles_from_most_perturbed_starts_and_outlasts_the_early_searches_at_half_the_step():
-    """README (walk_bkw's provenance): from 8 starts perturbed by 0.01 (m/s, rad/s), walk_bkw reaches 10 s
+    """README (walk_bkw_mujoco's provenance): from 8 starts perturbed by 0.01 (m/s, rad/s), walk_bkw_mujoco reaches 10 s
     from most (5 of 8 measured), and at half the time step (0.5 ms) it still walks well past the
     3 s where the earlier searches stalled (measured: falls at 19.1 s). It is still a trajectory of the 1 ms
     step: it falls at every other step from 0.95 to 0.5 ms (docs/results.md, "Time steps")."""
     from reflexcore.evaluate import evaluate_batch
-    bkw = load_preset("walk_bkw")
+    bkw = load_preset("walk_bkw_mujoco")
     assert np.sum(stability.start_basin(bkw, bkw.params, 0.01, n=8, t_end=10.0) >= 10.0) >= 4
     assert evaluate_batch(bkw.params[None], bkw, timestep=0.0005).t_sim[0] >= 15.0
 
