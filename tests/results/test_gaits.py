@@ -419,9 +419,9 @@ def test_walk_bkw_is_a_limit_cycle_of_the_default_step_slowed_from_walk_bkw_long
     """walk_bkw (README, 'Gait presets'), the Walk Bkw row's preset (test_preset_meets_its_row: 30 s, walk class,
     -1.20 +- 0.05 m/s): walk_bkw_long climbed for survival under parameter noise at 1 ms with a speed target inside
     the row's band. On the paper's whole physics its twins along three probes grow slower per stride than the 30 s
-    bound, at least 6 of the gait test's 8 nudges walk on, and walk_bkw_long itself walks faster than the band, so
-    the climb is what brought it in. It is a gait of the 1 ms model: at 0.5 ms it falls within 5 s (measured
-    2.6 s; docs/results.md, 'Time steps'). walk_bkw_mujoco, the row's walker on MuJoCo's contact, still meets
+    bound, at least 6 of the gait test's 8 nudges walk on (measured 7), and walk_bkw_long itself walks faster than
+    the band, so the climb is what brought it in. It is a gait of the 1 ms model: at 0.5 ms it falls within 5 s
+    (measured 2.6 s; docs/results.md, 'Time steps'). walk_bkw_mujoco, the row's walker on MuJoCo's contact, still meets
     the row there, and each falls within 2 s on the other's physics."""
     from reflexcore import stability
     from reflexcore.evaluate import evaluate_batch
