@@ -43,6 +43,13 @@ class Evaluation:
         return (self.status == kernel.FELL) | (self.status == kernel.DIVERGED)
 
     @property
+    def lasted(self) -> np.ndarray:
+        """Ran the whole duration without a fall. Not t_sim >= duration: the simulation advances in whole
+        steps, so at a step that does not divide the duration (0.9 ms into 30 s) a survivor ends up to one
+        step short of it."""
+        return self.status == kernel.DONE
+
+    @property
     def diverged(self) -> np.ndarray:
         return self.status == kernel.DIVERGED
 

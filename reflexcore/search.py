@@ -110,6 +110,7 @@ def good_enough(preset, params, t_max: float, fraction: float, stride: bool = Fa
     if stride:  # one recorded run gives both the outcome and the strides
         r = simulate(params, preset.qpos_si(), preset.qvel_si(), t_max, physics=preset.physics, timestep=timestep)
         t_sim, j = float(r.t_sim), float(cost_terms(r.distance, r.t_sim, r.effort, obj)[0])
+        lasted = r.status == "done"
         g = gait.analyze(r.time, r.coords, r.grf, r.com, r.body_weight, r.fell)
         v = g.mean_velocity if np.isfinite(g.mean_velocity) else 0.0
         stride_ok = stride_max is None or (np.isfinite(g.stride_duration) and abs(g.stride_duration) <= stride_max)
@@ -125,11 +126,12 @@ def good_enough(preset, params, t_max: float, fraction: float, stride: bool = Fa
         stride_ok = class_ok = True
         ev = evaluate_batch(params[None, :], preset, nthread=1, timestep=timestep)
         t_sim, v, j = float(ev.t_sim[0]), float(ev.distance[0]) / t_max, float(ev.cost[0])
+        lasted = bool(ev.lasted[0])
         late = ev.knee_track[0, first_window_after(t_max / 3):]
         knee = np.degrees(np.nanmax(late)) if np.isfinite(late).any() else np.inf
     sign, need = (np.sign(obj.v_tgt), fraction * abs(obj.v_tgt)) if obj.sv == 0 else (obj.sv, fraction)
     knee_ok = knee_limit is None or knee <= knee_limit
-    ok = t_sim >= t_max - 1e-6 and sign * v >= need and knee_ok and (winter is None or winter_ok) and stride_ok and class_ok
+    ok = lasted and sign * v >= need and knee_ok and (winter is None or winter_ok) and stride_ok and class_ok
     return bool(ok), t_sim, v, j
 
 

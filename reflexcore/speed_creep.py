@@ -68,7 +68,7 @@ def late_speed(preset: Preset, X: np.ndarray, s: CreepSettings, timestep: float,
     measure; alive (N,) bool: lasted the run) of every row of X from the preset's start."""
     ev = evaluate_batch(np.atleast_2d(X), preset, duration=s.duration, timestep=timestep, nthread=nthread,
                         late_from=s.speed_from)
-    return ev.late_distance / (s.duration - s.speed_from), ev.t_sim >= s.duration - 1e-6
+    return ev.late_distance / (s.duration - s.speed_from), ev.lasted
 
 
 def speed_gradient(preset: Preset, x: np.ndarray, s: CreepSettings, nthread: int | None = None,

@@ -99,7 +99,7 @@ def survival_score(preset: Preset, X: np.ndarray, s: AscentSettings, nthread: in
     ev = evaluate_batch(pathway.clip_vector(X), preset, duration=s.t_end, nthread=nthread, late_from=s.late_from,
                         timestep=timestep)
     v = ev.late_distance / (s.t_end - s.late_from)
-    alive = ev.t_sim >= s.t_end - 1e-6
+    alive = ev.lasted
     penalty = np.where(alive, np.maximum(0.0, np.abs(v - s.v_target) - s.v_tol), 0.0)
     return ev.t_sim / s.t_end - s.speed_weight * penalty, alive, v
 

@@ -71,8 +71,7 @@ def main(argv=None) -> int:
     nudged = {}
     try:
         for dt in STEPS:
-            t = evaluate_batch(X[ok], start, duration=a.t_end, timestep=dt, nthread=a.threads).t_sim
-            ok = ok[t >= a.t_end - 1e-6]
+            ok = ok[evaluate_batch(X[ok], start, duration=a.t_end, timestep=dt, nthread=a.threads).lasted]
             print(f"{dt * 1000:g} ms: {ok.size} of {a.draws} draws last {a.t_end:g} s", flush=True)
             if ok.size == 0:
                 return _fail(f"no draw lasts {a.t_end:g} s at every step size; try other --seed or --sigma")
