@@ -124,7 +124,7 @@ def good_enough(preset, params, t_max: float, fraction: float, stride: bool = Fa
         if winter is not None or stride_max is not None or gait_class is not None:
             raise ValueError("a Winter, stride-duration or gait-class criterion needs the recorded run: stride=True")
         stride_ok = class_ok = True
-        ev = evaluate_batch(params[None, :], preset, nthread=1, timestep=timestep)
+        ev = evaluate_batch(params[None, :], preset, duration=t_max, nthread=1, timestep=timestep)
         t_sim, v, j = float(ev.t_sim[0]), float(ev.distance[0]) / t_max, float(ev.cost[0])
         lasted = bool(ev.lasted[0])
         late = ev.knee_track[0, first_window_after(t_max / 3):]
