@@ -1,6 +1,7 @@
 """One background thread per readout that runs only the latest request: a newer request, cancel() or
 stop() supersedes the running job, which polls `superseded()` between its simulations and returns. A job
-that raises is reported through its on_error and the thread lives on."""
+that raises is reported through its on_error and the thread lives on. With debounce_s a request starts only
+once no newer one has come for that long (a slider drag sends many)."""
 from __future__ import annotations
 
 import threading
@@ -13,11 +14,13 @@ OnError = Callable[[Exception], None]
 class LatestJob:
     """Runs the most recently requested job on its own daemon thread, one at a time."""
 
-    def __init__(self, name: str):
+    def __init__(self, name: str, debounce_s: float = 0.0):
+        self.debounce_s = debounce_s
         self._cond = threading.Condition()
         self._pending: tuple[Job, OnError] | None = None
         self._stopping = False
         self._cancelled = False
+        self._busy = False
         self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
         self._thread.start()
 
@@ -41,6 +44,11 @@ class LatestJob:
     def superseded(self) -> bool:
         return self._pending is not None or self._stopping or self._cancelled
 
+    def idle(self) -> bool:
+        """Nothing pending and nothing running."""
+        with self._cond:
+            return self._pending is None and not self._busy
+
     def _loop(self) -> None:
         while True:
             with self._cond:
@@ -48,8 +56,19 @@ class LatestJob:
                     self._cond.wait()
                 if self._stopping:
                     return
+                while self.debounce_s > 0:  # until no newer request for debounce_s
+                    latest = self._pending
+                    self._cond.wait(self.debounce_s)
+                    if self._stopping:
+                        return
+                    if self._pending is latest:
+                        break
                 (job, on_error), self._pending = self._pending, None
+                self._busy = True
             try:
                 job(self.superseded)
             except Exception as e:  # noqa: BLE001 - report, never die
                 on_error(e)
+            finally:
+                with self._cond:
+                    self._busy = False

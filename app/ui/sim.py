@@ -8,12 +8,12 @@ reads these records, so play/pause/step/speed never simulate.
 from __future__ import annotations
 
 import dataclasses
-import threading
 import time
 import traceback
 from dataclasses import dataclass
 from typing import Callable
 
+from .background import LatestJob
 from .push import recovery
 from .run_summary import RunSummary, summarise
 from .tuner_state import Snapshot
@@ -54,66 +54,31 @@ class SimRunner:
         self.on_update = on_update
         self.preview_horizon = preview_horizon
         self.record_dt = record_dt
-        self.debounce_s = debounce_s
         self.chunk = chunk
         self.partial_every_s = partial_every_s
-        self._cond = threading.Condition()
-        self._pending: tuple[Snapshot, float] | None = None
-        self._stopping = False
-        self._busy = False
         self._sim = None
         self._xfrc = None
         self.warm = False  # a run has finished in this process (the kernel is compiled)
-        self._thread = threading.Thread(target=self._loop, name="reflexgait-sim", daemon=True)
-        self._thread.start()
+        self._worker = LatestJob("reflexgait-sim", debounce_s=debounce_s)
 
     # -- API --
     def request(self, snap: Snapshot) -> None:
         """Simulate `snap` (replaces any pending or running request)."""
-        with self._cond:
-            self._pending = (snap, time.perf_counter())
-            self._cond.notify_all()
+        t_req = time.perf_counter()
+        self._worker.request(lambda superseded: self._run(snap, t_req, superseded),
+                             lambda e: self._failed(snap, t_req, e))
 
     def idle(self) -> bool:
-        with self._cond:
-            return self._pending is None and not self._busy
+        return self._worker.idle()
 
     def stop(self) -> None:
-        with self._cond:
-            self._stopping = True
-            self._cond.notify_all()
-        self._thread.join(timeout=5)
+        self._worker.stop()
 
     # -- worker --
-    def _superseded(self) -> bool:
-        return self._pending is not None or self._stopping
-
-    def _loop(self) -> None:
-        while True:
-            with self._cond:
-                while self._pending is None and not self._stopping:
-                    self._cond.wait()
-                if self._stopping:
-                    return
-                # debounce: wait until no newer request arrives for debounce_s (slider drags)
-                while True:
-                    snap, t_req = self._pending
-                    self._cond.wait(self.debounce_s)
-                    if self._stopping:
-                        return
-                    if self._pending[0] is snap:
-                        break
-                self._pending = None
-                self._busy = True
-            try:
-                self._run(snap, t_req)
-            except Exception as e:  # noqa: BLE001 - never let the thread die; report instead
-                traceback.print_exc()
-                self._publish(SimUpdate(snap.generation, "error", message=f"simulation failed: {e}",
-                                        wall_s=time.perf_counter() - t_req))
-            finally:
-                with self._cond:
-                    self._busy = False
+    def _failed(self, snap: Snapshot, t_req: float, e: Exception) -> None:
+        traceback.print_exception(e)
+        self._publish(SimUpdate(snap.generation, "error", message=f"simulation failed: {e}",
+                                wall_s=time.perf_counter() - t_req))
 
     def _publish(self, upd: SimUpdate) -> None:
         try:
@@ -134,14 +99,14 @@ class SimRunner:
         return step_with_push(sim, self._xfrc, push, self.chunk)
 
 
-    def _run(self, snap: Snapshot, t_req: float) -> None:
+    def _run(self, snap: Snapshot, t_req: float, superseded: Callable[[], bool]) -> None:
         sim = self._simulator(snap.physics)
         obj = snap.objective
         horizon = min(self.preview_horizon, obj.t_max)
         # Preview: the first `horizon` s, scored as if t_max were the horizon.
         self._reset(sim, snap, horizon)
         while self._advance(sim, snap.push):
-            if self._superseded():
+            if superseded():
                 return
         ro = sim.rollout(0)
         self.warm = True
@@ -158,7 +123,7 @@ class SimRunner:
         dt = sim.dt
         next_partial = horizon
         while self._advance(sim, snap.push):
-            if self._superseded():
+            if superseded():
                 return
             t = float(sim.kstep[0]) * dt
             if t >= next_partial + self.partial_every_s:

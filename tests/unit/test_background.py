@@ -42,3 +42,25 @@ def test_cancel_supersedes_the_running_job():
         assert saw.wait(10)
     finally:
         w.stop()
+
+
+def test_debounce_runs_only_the_last_of_a_burst_and_idle_says_when_it_is_done():
+    """Requests 10 ms apart inside a 0.2 s debounce: only the last one runs; idle() is False while a request
+    waits or runs and True after (what the tuner's tests wait on)."""
+    ran, release = [], threading.Event()
+    w = LatestJob("test-latest-job-debounce", debounce_s=0.2)
+    try:
+        for i in range(5):
+            w.request(lambda superseded, i=i: (ran.append(i), release.wait(10)), lambda e: None)
+            threading.Event().wait(0.01)
+        assert not w.idle()
+        threading.Event().wait(0.5)
+        assert ran == [4] and not w.idle()  # the last one runs, held by release
+        release.set()
+        for _ in range(100):
+            if w.idle():
+                break
+            threading.Event().wait(0.02)
+        assert w.idle() and ran == [4]
+    finally:
+        w.stop()
