@@ -451,3 +451,27 @@ def test_each_run_runs_on_its_own_physics_only():
     for p, other in ((old, PAPER), (new, LEGACY)):
         r = simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=other)
         assert r.fell and r.t_sim < 2.0, (p.name, r.t_sim)
+
+
+def test_a_backward_hop_with_a_basin_at_the_finer_steps_falls_at_the_default_step():
+    """docs/search-files/hop_bkw_fine.toml (docs/results.md, 'Hops at the finer time steps'): Hop Bkw's objective on
+    the paper's whole physics. At 0.5 ms it hops backwards 30 s (hop class, both feet in phase) at the row's speed
+    (<= -1.0 m/s; measured -1.336) and its twins along three probes grow slower per stride than the 30 s bound: a
+    limit cycle, where every hop before grew a perturbation 2.3-2.9x per hop. At 0.25 ms it hops on at nearly the
+    same speed (within 0.05 m/s; measured -1.349). At the default step it falls (measured 8.1 s), so the Hop Bkw
+    row, which asks for 30 s at 1 ms, is not met by it."""
+    from reflexcore import stability
+    from reflexcore.physics import PAPER
+    from reflexcore.simulator import BatchSimulator
+    p = load_preset(ROOT / "docs" / "search-files" / "hop_bkw_fine.toml")
+    assert p.physics == PAPER and p.objective == TABLE3["hop_bkw"]
+    fine = {dt: summarize(simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics, timestep=dt),
+                          p.objective) for dt in (0.0005, 0.00025)}
+    for s in fine.values():
+        assert not s["fell"] and s["gait"] == "hop" and s["velocity"] <= -1.0, s
+    assert abs(fine[0.0005]["velocity"] - fine[0.00025]["velocity"]) < 0.05
+    sim = BatchSimulator(6, nthread=2, physics=p.physics, timestep=0.0005)
+    tw = stability.twin_growth(sim, np.repeat(p.params[None], 3, axis=0), p.qpos_si(), p.qvel_si(), 30.0,
+                               seed=np.arange(3))
+    assert np.all(tw.growth < stability.growth_bound(30.0, abs(fine[0.0005]["stride_duration"]))), tw.growth
+    assert simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics).fell
