@@ -44,9 +44,9 @@ class Evaluation:
 
     @property
     def lasted(self) -> np.ndarray:
-        """Ran the whole duration without a fall. Not t_sim >= duration: the simulation advances in whole
-        steps, so at a step that does not divide the duration (0.9 ms into 30 s) a survivor ends up to one
-        step short of it."""
+        """Ran the whole duration without a fall. Not t_sim >= duration: the simulation runs the nearest whole
+        number of steps, so at a step that does not divide the duration (0.9 ms into 30 s) a survivor can end
+        a fraction of a step short of it."""
         return self.status == kernel.DONE
 
     @property
