@@ -419,7 +419,7 @@ def test_walk_bkw_is_a_limit_cycle_of_the_default_step_slowed_from_walk_bkw_long
     """walk_bkw (README, 'Gait presets'), the Walk Bkw row's preset (test_preset_meets_its_row: 30 s, walk class,
     -1.20 +- 0.05 m/s): walk_bkw_long climbed for survival under parameter noise at 1 ms with a speed target inside
     the row's band. On the paper's whole physics its twins along three probes grow slower per stride than the 30 s
-    bound, at least 6 of the gait test's 8 nudges walk on (measured 7), and walk_bkw_long itself walks faster than
+    bound and all three walk 30 s, at least 6 of the gait test's 8 nudges walk on (measured 7), and walk_bkw_long itself walks faster than
     the band, so the climb is what brought it in. It is a gait of the 1 ms model: at 0.5 ms it falls within 5 s
     (measured 2.6 s; docs/results.md, 'Time steps'). walk_bkw_mujoco, the row's walker on MuJoCo's contact, still meets
     the row there, and each falls within 2 s on the other's physics."""
@@ -430,6 +430,7 @@ def test_walk_bkw_is_a_limit_cycle_of_the_default_step_slowed_from_walk_bkw_long
     s = _thirty_s("walk_bkw")
     tw = stability.preset_twins(p, 30.0, probes=3)
     assert np.all(tw.growth < stability.growth_bound(30.0, abs(s["stride_duration"]))), tw.growth
+    assert np.all(tw.survival >= 30.0 - 1e-6), tw.survival
     assert _survivors("walk_bkw") >= 6
     assert _thirty_s("walk_bkw_long")["velocity"] < -1.25
     assert evaluate_batch(p.params[None], p, timestep=0.0005).t_sim[0] < 5.0
@@ -474,4 +475,5 @@ def test_a_backward_hop_with_a_basin_at_the_finer_steps_falls_at_the_default_ste
     tw = stability.twin_growth(sim, np.repeat(p.params[None], 3, axis=0), p.qpos_si(), p.qvel_si(), 30.0,
                                seed=np.arange(3))
     assert np.all(tw.growth < stability.growth_bound(30.0, abs(fine[0.0005]["stride_duration"]))), tw.growth
+    assert np.all(tw.survival >= 30.0 - 1e-6), tw.survival
     assert simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics).fell
