@@ -16,7 +16,7 @@ from reflexcore.pathway import DELAY, MUSCLE_KEYS, PARAMS, SOURCES, TARGETS
 from .playback import TRANSPORT
 from .push import BODIES, DURATION_RANGE, FORCE_MAX
 from .step_check import N_STEPS as STEP_CHECK_STEPS
-from .tuner_state import OBJECTIVE_CHOICES, OptimizeForm, param_label
+from .tuner_state import OBJECTIVE_CHOICES, TIMESTEP_CHOICES, OptimizeForm, param_label
 from .validation import (SPEED_RANGE, InputError, check_choice, check_param, check_position, check_speed, check_velocity,
                          position_range, velocity_range)
 
@@ -191,6 +191,9 @@ class Panels:
             options, value = self._preset_choices()
             self.preset_dd = gui.add_dropdown("Preset", options, initial_value=value,
                                               hint="choose the loaded preset again to reset to it (undoable)")
+            self.timestep_dd = gui.add_dropdown("Time step", tuple(TIMESTEP_CHOICES), initial_value=app.timestep_label(),
+                                                hint="the presets were found at 1 ms; a gait of the physics lasts at "
+                                                     "the finer steps too (kept when another preset is loaded)")
             self.dirty_md = gui.add_markdown("")
             # asked before a switch would drop unsaved changes
             self.confirm_md = gui.add_markdown("", visible=False)
@@ -208,6 +211,8 @@ class Panels:
                                                     mime_type=".toml,text/plain,application/toml")
         self._guard(self.preset_dd, self._choose_preset, self._preset_value,
                     lambda v: check_choice(v, self.preset_dd.options, "preset"))
+        self._guard(self.timestep_dd, app.set_timestep, app.timestep_label,
+                    lambda v: check_choice(v, tuple(TIMESTEP_CHOICES), "time step"))
         self._button(self.confirm_btn, lambda c: self._confirm_preset(True))
         self._button(self.keep_btn, lambda c: self._confirm_preset(False))
         self._button(self.reset_all_btn, lambda c: app.reset_all())

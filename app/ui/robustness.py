@@ -66,7 +66,7 @@ def push_phase(rollout) -> float | None:
 def largest_push(snap: Snapshot, body: str, direction: float, t_push: float, cancelled: Callable[[], bool],
                  on_step: Callable[[float, float | None], None] | None = None, *, sim=None) -> tuple[float, float | None]:
     """(largest force survived, smallest that fell or None) by bisection on [0, FORCE_MAX] N."""
-    sim, xfrc = sim if sim is not None else pushable_simulator(snap.physics)
+    sim, xfrc = sim if sim is not None else pushable_simulator(snap.physics, snap.timestep)
 
     def survives(force: float) -> bool | None:
         push = Push(body, force, direction, t_push, DURATION)
@@ -125,9 +125,10 @@ class RobustnessProbe:
             self.on_update(gen, res)
             return
         res.t_push = t
-        if snap.physics not in self._sims:
-            self._sims[snap.physics] = pushable_simulator(snap.physics)
-        sim = self._sims[snap.physics]
+        key = (snap.physics, snap.timestep)
+        if key not in self._sims:
+            self._sims[key] = pushable_simulator(*key)
+        sim = self._sims[key]
         for name, direction in DIRECTIONS:
             def step(lo, hi, name=name):
                 res.survived[name], res.fell[name] = lo, hi

@@ -306,6 +306,15 @@ class TunerApp:
         self.events.emit("settings")
         self._restart()
 
+    def timestep_label(self) -> str:
+        return self.state.timestep_label()
+
+    @_locked
+    def set_timestep(self, choice: Any) -> None:
+        """Simulate at another of the tuner's time steps (tuner_state.TIMESTEP_CHOICES, by label)."""
+        if self.state.set_timestep(choice):
+            self._restart()
+
     @_locked
     def set_objective(self, field_name: str, value: Any) -> None:
         if self.state.set_objective(field_name, value):
@@ -594,7 +603,7 @@ class TunerApp:
         if push is not None:
             res = self.full.push_result if self.full is not None else None
             lines.append(f"**Push:** {push.text()}" + (f" · {recovery_text(push, res)}" if res else " · *simulating…*"))
-        lines.append(f"<small>Physics: {self.state.preset.physics.label}</small>")
+        lines.append(f"<small>Physics: {self.state.preset.physics.label} · time step {self.state.timestep_label()}</small>")
         return "  \n".join(lines)
 
     def metrics_markdown(self, t: float, i: int | None) -> str:

@@ -86,9 +86,9 @@ class SimRunner:
         except Exception:  # noqa: BLE001
             traceback.print_exc()
 
-    def _simulator(self, physics):
-        if self._sim is None or self._sim.physics != physics:
-            self._sim, self._xfrc = pushable_simulator(physics)
+    def _simulator(self, physics, timestep: float):
+        if self._sim is None or self._sim.physics != physics or self._sim.dt != timestep:
+            self._sim, self._xfrc = pushable_simulator(physics, timestep)
         return self._sim
 
     def _reset(self, sim, snap: Snapshot, t_end: float) -> None:
@@ -100,7 +100,7 @@ class SimRunner:
 
 
     def _run(self, snap: Snapshot, t_req: float, superseded: Callable[[], bool]) -> None:
-        sim = self._simulator(snap.physics)
+        sim = self._simulator(snap.physics, snap.timestep)
         obj = snap.objective
         horizon = min(self.preview_horizon, obj.t_max)
         # Preview: the first `horizon` s, scored as if t_max were the horizon.
@@ -135,13 +135,13 @@ class SimRunner:
         self._publish(SimUpdate(snap.generation, "final", ro, summary, time.perf_counter() - t_req))
 
 
-def pushable_simulator(physics):
-    """(BatchSimulator of one run on `physics`, its xfrc_applied array (1, nbody, 6): external
-    force and torque per body, N and N m, world frame). The simulator's kernel writes only
-    qfrc_applied, so a push set here stays until it is cleared."""
-    from reflexcore.simulator import BatchSimulator
+def pushable_simulator(physics, timestep: float | None = None):
+    """(BatchSimulator of one run on `physics` at `timestep` (s; default the presets' 1 ms), its xfrc_applied
+    array (1, nbody, 6): external force and torque per body, N and N m, world frame). The simulator's kernel
+    writes only qfrc_applied, so a push set here stays until it is cleared."""
+    from reflexcore.simulator import DEFAULT_TIMESTEP, BatchSimulator
 
-    sim = BatchSimulator(1, nthread=1, physics=physics)
+    sim = BatchSimulator(1, nthread=1, physics=physics, timestep=DEFAULT_TIMESTEP if timestep is None else timestep)
     return sim, sim.batch.bind("xfrc_applied")
 
 

@@ -20,6 +20,7 @@ from reflexcore.pathway import PARAM_INDEX, PARAM_NAMES, PARAMS, TARGETS, fmt_nu
 from reflexcore.objective import TABLE3
 from reflexcore.physics import LEGACY, Physics
 from reflexcore.preset import Objective, Preset, PresetError, dumps_preset, loads_preset
+from reflexcore.simulator import DEFAULT_TIMESTEP
 
 from .push import Push
 from .validation import (MAX_PRESET_BYTES, InputError, check_choice, check_int, check_number, check_param,
@@ -32,6 +33,9 @@ OWN_OBJECTIVE = "Preset's own"
 TABLE3_LABELS = {"Walk Fwd": "walk_fwd", "Walk Bkw": "walk_bkw", "Hop Fwd": "hop_fwd", "Hop Bkw": "hop_bkw",
                  "Run": "run"}
 OBJECTIVE_CHOICES: tuple[str, ...] = (OWN_OBJECTIVE, *TABLE3_LABELS)
+# the time steps the tuner simulates at (s): the presets' own, and two finer ones where a gait of the physics also
+# lasts (docs/results.md, "Time steps"; the fine-step hop of "Hops at the finer time steps" needs 0.5 ms)
+TIMESTEP_CHOICES = {"1 ms": DEFAULT_TIMESTEP, "0.5 ms": DEFAULT_TIMESTEP / 2, "0.25 ms": DEFAULT_TIMESTEP / 4}
 
 
 def objective_for_choice(choice: str, own: Objective, t_max: float | None = None) -> Objective:
@@ -91,6 +95,7 @@ class Snapshot:
     objective: Objective
     push: Push | None = None  # a push applied during the run (app.ui.push)
     physics: Physics = LEGACY  # contact, activation dynamics and start the preset was found on
+    timestep: float = DEFAULT_TIMESTEP  # s
 
 
 @dataclass
@@ -139,6 +144,7 @@ class TunerState:
     def __init__(self, preset: Preset):
         self.generation = 0
         self.v_tgt_memory = 1.2  # m/s: v_tgt offered when sv is set to 0
+        self.timestep = DEFAULT_TIMESTEP  # s: kept across presets (none records one), not in undo or the diff
         self._load(preset)
 
     # -- loading / export --
@@ -354,6 +360,18 @@ class TunerState:
         """Restart the simulation without changing settings (new generation)."""
         self.generation += 1
 
+    def set_timestep(self, choice: Any) -> bool:
+        """Simulate at one of TIMESTEP_CHOICES (its label); True if that changed the step."""
+        dt = TIMESTEP_CHOICES[check_choice(choice, tuple(TIMESTEP_CHOICES), "time step")]
+        if dt == self.timestep:
+            return False
+        self.timestep = dt
+        self.generation += 1
+        return True
+
+    def timestep_label(self) -> str:
+        return next(k for k, v in TIMESTEP_CHOICES.items() if v == self.timestep)
+
     # -- queries --
     def diff(self) -> Diff:
         p = self.preset
@@ -396,7 +414,8 @@ class TunerState:
                       ((c, self.positions[c]) for c in COORDS)])
         qd = np.array([v if c in TRANSLATIONAL else math.radians(v) for c, v in
                        ((c, self.velocities[c]) for c in COORDS)])
-        return Snapshot(self.generation, self.params.copy(), q, qd, self.objective, self.push, self.preset.physics)
+        return Snapshot(self.generation, self.params.copy(), q, qd, self.objective, self.push, self.preset.physics,
+                        self.timestep)
 
     def value(self, name: str) -> float:
         return float(self.params[PARAM_INDEX[name]])

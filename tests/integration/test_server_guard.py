@@ -242,3 +242,52 @@ def test_an_edit_applies_the_value_sent_though_the_server_moved_the_widget_first
     wait_for(lambda: h.value == pytest.approx(3.5), what="the clock to show it")
     with app.lock:
         app.playback.reset()
+
+
+def test_the_time_step_is_chosen_from_the_page_and_the_run_is_that_steps(tuner, client):
+    """The Time step dropdown: a step outside its choices is refused and changes nothing; "0.5 ms" re-simulates,
+    and the run the page plays is reflexcore's own run of the preset at 0.5 ms (walk_fwd_mujoco falls there,
+    measured at 13.1 s, where it walks 30 s at 1 ms); "1 ms" brings the 30 s walk back."""
+    from reflexcore.simulator import simulate
+
+    server, app = tuner
+    p = load_preset("walk_fwd_mujoco")
+    uuid = app.panels.timestep_dd._impl.uuid
+    wait_for(lambda: app.final, 60, "the full run")
+    gen0 = app.state.generation
+    client.send(raw_update(uuid, {"value": "0.7 ms"}))
+    wait_for(lambda: refusals_of(app, client.id), what="the refusal")
+    assert app.state.timestep == 0.001 and app.state.generation == gen0
+    client.send(raw_update(uuid, {"value": "0.5 ms"}))
+    wait_for(lambda: app.state.timestep == 0.0005, what="the step on the server")
+    wait_for(lambda: app.final and app.rollout is not None and app.rollout.timestep == 0.0005, 120, "the 0.5 ms run")
+    ref = simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics, timestep=0.0005)
+    assert ref.fell and app.rollout.fell and float(app.rollout.t_sim) == pytest.approx(float(ref.t_sim), abs=1e-9)
+    assert "time step 0.5 ms" in app.summary_markdown()
+    client.send(raw_update(uuid, {"value": "1 ms"}))
+    wait_for(lambda: app.state.timestep == 0.001, what="the step back")
+    wait_for(lambda: app.final and app.rollout is not None and app.rollout.timestep == 0.001, 120, "the 1 ms run")
+    assert not app.rollout.fell
+    assert float(app.rollout.t_sim) == pytest.approx(30.0)
+
+
+def test_the_fine_step_hop_imported_into_the_tuner_hops_at_half_a_millisecond(tuner):
+    """What the README's Time step bullet promises: docs/search-files/hop_bkw_fine.toml imported into the tuner and
+    run at 0.5 ms hops the whole 30 s (the summary's gait class), where at 1 ms it falls."""
+    from pathlib import Path
+
+    server, app = tuner
+    f = Path(__file__).resolve().parents[2] / "docs" / "search-files" / "hop_bkw_fine.toml"
+    try:
+        app.import_preset(f.name, f.read_bytes())
+        app.set_timestep("0.5 ms")
+        wait_for(lambda: app.final and app.rollout is not None and app.rollout.timestep == 0.0005
+                 and app.state.name == "hop_bkw_fine", 120, "the imported hop's 0.5 ms run")
+        assert not app.rollout.fell and float(app.rollout.t_sim) == pytest.approx(30.0)
+        assert "hop" in app.full.text, app.full.text
+        app.set_timestep("1 ms")
+        wait_for(lambda: app.final and app.rollout is not None and app.rollout.timestep == 0.001, 120, "the 1 ms run")
+        assert app.rollout.fell
+    finally:
+        app.set_timestep("1 ms")
+        app.load_preset_name("walk_fwd_mujoco")

@@ -476,3 +476,20 @@ def test_every_icon_the_panels_use_exists():
     assert len(names) > 10
     for n in sorted(names):
         icons.svg_from_icon(getattr(viser.Icon, n))
+
+
+def test_time_step_choice_refuses_others_and_outlives_a_preset_load(st, preset):
+    """set_timestep takes only TIMESTEP_CHOICES' labels (a one-line refusal naming the field and the choices,
+    nothing changed); a new step restarts the run and is in the snapshot; it is no preset change (not in the
+    diff or undo) and stays when a preset is loaded."""
+    from app.ui.tuner_state import TIMESTEP_CHOICES
+    gen = st.generation
+    with pytest.raises(InputError) as e:
+        st.set_timestep("0.7 ms")
+    msg = str(e.value)
+    assert "time step" in msg and all(k in msg for k in TIMESTEP_CHOICES) and "\n" not in msg
+    assert st.timestep == 0.001 and st.generation == gen and not st.set_timestep("1 ms")
+    assert st.set_timestep("0.25 ms") and st.generation == gen + 1 and st.snapshot().timestep == 0.00025
+    assert not st.dirty and st.timestep_label() == "0.25 ms"
+    st.load(preset)
+    assert st.timestep == 0.00025
