@@ -160,8 +160,8 @@ class TunerApp:
         server.on_client_connect(self._on_connect)
 
         self.runner = SimRunner(self._on_sim_update)
-        self.probe = RobustnessProbe(self._on_robustness)
-        self.step_probe = StepCheckProbe(self._on_step_check)
+        self.probe = RobustnessProbe(lambda gen, res: self._on_probe("robustness", gen, res))
+        self.step_probe = StepCheckProbe(lambda gen, res: self._on_probe("step_check", gen, res))
         self._restart()
         self._closing = threading.Event()
         self._render_thread = threading.Thread(target=self._render_loop, name="reflexgait-render", daemon=True)
@@ -471,12 +471,16 @@ class TunerApp:
             self.playback.seek(push.start, push.start)
         return push
 
+    def _finished_run_unpushed(self):
+        """The current settings without their push, once their full run is done (what the probes start from)."""
+        if self.rollout is None or not self.final:
+            raise InputError("wait for the full run first")
+        return dataclasses.replace(self.state.snapshot(), push=None)
+
     @_locked
     def find_robustness(self) -> None:
         """Start the bisection for the largest forward and backward push the current gait survives."""
-        if self.rollout is None or not self.final:
-            raise InputError("wait for the full run first")
-        snap = dataclasses.replace(self.state.snapshot(), push=None)
+        snap = self._finished_run_unpushed()
         self.robustness = None
         self.probe.request(self.state.generation, snap, self.rollout, self.push_form["body"])
         self.events.emit("robustness", "*robustness: starting…*")
@@ -484,26 +488,18 @@ class TunerApp:
     @_locked
     def check_time_steps(self) -> None:
         """Start the current run (without its push) at the step sweep's time steps, in the background."""
-        if self.rollout is None or not self.final:
-            raise InputError("wait for the full run first")
-        snap = dataclasses.replace(self.state.snapshot(), push=None)
+        snap = self._finished_run_unpushed()
         self.step_check = None
         self.step_probe.request(self.state.generation, snap, float(snap.objective.t_max))
         self.events.emit("step_check", "*time steps: starting…*")
 
-    def _on_step_check(self, generation: int, res) -> None:
+    def _on_probe(self, name: str, generation: int, res) -> None:
+        """A background probe's progress: kept as self.<name> and shown by the event of that name."""
         with self.lock:
             if generation != self.state.generation:
                 return  # the settings changed since
-            self.step_check = res
-            self.events.emit("step_check", res.text())
-
-    def _on_robustness(self, generation: int, res) -> None:
-        with self.lock:
-            if generation != self.state.generation:
-                return  # the settings changed since
-            self.robustness = res
-            self.events.emit("robustness", res.text())
+            setattr(self, name, res)
+            self.events.emit(name, res.text())
 
     @_locked
     def pin_reference(self) -> str:
