@@ -1,7 +1,7 @@
 """The browser tuner end to end in a real headless Chromium: page load, 71 bounded sliders, slider ->
 parameter -> preview, preset switch (asked first with unsaved changes), initial-state restart,
 play/pause, invalid websocket values, import/export, several tabs, optimisation, Rerun, slider names
-and keys, camera views and screenshot, timeline scrubber, push, any-channel plots, changes, undo/redo
+and keys, camera views and screenshot, time step, timeline scrubber, push, any-channel plots, changes, undo/redo
 and objective. Screenshots go to artifacts/screenshots/; those for the docs to docs/screenshots/."""
 from __future__ import annotations
 
@@ -306,6 +306,25 @@ def test_initial_angle_edit_restarts(page, tuner, fresh):
     wait_for(lambda: app.preview is not None, 30, "the restarted preview")
     assert "1 initial value" in app.state.dirty_text()
     collapse(page, "Initial state")
+
+
+def test_time_step_chosen_in_the_page(page, tuner, fresh):
+    """The Preset folder's Time step in the real page: 0.5 ms re-simulates at that step (the run's own record
+    says so) and the page's summary names it; 1 ms brings the default back."""
+    server, app = tuner
+    open_tab(page, "Tune")
+    try:
+        page.get_by_label("Time step").first.click()
+        page.get_by_role("option", name="0.5 ms", exact=True).click()
+        wait_for(lambda: app.state.timestep == 0.0005, what="the step on the server")
+        wait_for(lambda: app.final and app.rollout is not None and app.rollout.timestep == 0.0005, 120, "the 0.5 ms run")
+        wait_for(lambda: "time step 0.5 ms" in page.locator("body").inner_text(), what="the step in the page's summary")
+        page.get_by_label("Time step").first.click()
+        page.get_by_role("option", name="1 ms", exact=True).click()
+        wait_for(lambda: app.state.timestep == 0.001, what="the step back to 1 ms")
+        wait_for(lambda: app.final and app.rollout is not None and app.rollout.timestep == 0.001, 120, "the 1 ms run")
+    finally:
+        app.set_timestep("1 ms")  # the next tests run at the default step whatever happened here
 
 
 def test_play_pause_and_fall_stops_playback(page, tuner, fresh, screenshots_dir):
