@@ -6,6 +6,7 @@ and objective. Screenshots go to artifacts/screenshots/; those for the docs to d
 from __future__ import annotations
 
 import asyncio
+import operator
 import re
 import time
 from pathlib import Path
@@ -132,15 +133,15 @@ def _is_open(head) -> bool:
     return head.locator("svg.tabler-icon-chevron-up").count() > 0
 
 
-def wait_still(loc, what: str = "the layout", timeout: float = 10.0) -> None:
-    """Until loc's box is the same in three looks 0.1 s apart (a folder's open or close animation has
-    ended), so a click lands where the element is, on a slow machine too."""
-    boxes = []
+def wait_still(read, what: str, every: float = 0.1, same=operator.eq, timeout: float = 10.0) -> None:
+    """Until read() gives the same value (by `same`) in three looks `every` s apart: a folder's animation or the
+    camera's smoothing has ended, so a click lands where the element is, on a slow machine too."""
+    seen = []
 
     def still():
-        boxes.append(loc.bounding_box() if loc.count() else None)
-        time.sleep(0.1)
-        return len(boxes) >= 3 and boxes[-1] == boxes[-2] == boxes[-3]
+        seen.append(read())
+        time.sleep(every)
+        return len(seen) >= 3 and same(seen[-1], seen[-2]) and same(seen[-2], seen[-3])
     wait_for(still, timeout, f"{what} to stop moving", interval=0.0)
 
 
@@ -151,18 +152,8 @@ def set_folder(page, title: str, opened: bool) -> None:
     if _is_open(head) != opened:
         head.click()
         wait_for(lambda: _is_open(head) == opened, 10, f"the folder {title!r} to {'open' if opened else 'close'}")
-    wait_still(head.locator("xpath=following-sibling::*[1]"), f"the folder {title!r}")
-
-
-def camera_still(client, timeout: float = 10.0) -> None:
-    """Until the tab's camera (as its page last reported it) is the same in three looks 0.2 s apart."""
-    seen = []
-
-    def still():
-        seen.append(np.array(client.camera.position))
-        time.sleep(0.2)
-        return len(seen) >= 3 and np.allclose(seen[-1], seen[-2]) and np.allclose(seen[-2], seen[-3])
-    wait_for(still, timeout, "the camera to stop moving", interval=0.0)
+    body = head.locator("xpath=following-sibling::*[1]")
+    wait_still(lambda: body.bounding_box() if body.count() else None, f"the folder {title!r}")
 
 
 def expand(page, title: str) -> None:
@@ -611,7 +602,8 @@ def test_sliders_are_named_and_arrow_keys_stay_on_them(page, tuner, fresh):
     wait_for(lambda: not np.allclose(client.camera.position, cam0, atol=1e-3), what="the camera to turn")
     collapse(page, "SOL · soleus")
     app.reset_all()
-    camera_still(client)  # the turn's smoothing has ended: nothing the page sends later can undo the view
+    # the turn's smoothing has ended: nothing the page sends later can undo the view
+    wait_still(lambda: np.array(client.camera.position), "the camera", every=0.2, same=np.allclose)
     # the camera presets put it back; a screenshot of the 3D view downloads as PNG
     expand(page, "View")
     page.get_by_role("button", name="Front", exact=True).click()
