@@ -192,8 +192,9 @@ class Panels:
             self.preset_dd = gui.add_dropdown("Preset", options, initial_value=value,
                                               hint="choose the loaded preset again to reset to it (undoable)")
             self.timestep_dd = gui.add_dropdown("Time step", tuple(TIMESTEP_CHOICES), initial_value=app.timestep_label(),
-                                                hint="the presets were found at 1 ms; a gait of the physics lasts at "
-                                                     "the finer steps too (kept when another preset is loaded)")
+                                                hint="1 ms is the default step, at which the rows are measured; a gait of "
+                                                     "the physics lasts at the finer steps too (kept when another preset "
+                                                     "is loaded)")
             self.dirty_md = gui.add_markdown("")
             # asked before a switch would drop unsaved changes
             self.confirm_md = gui.add_markdown("", visible=False)

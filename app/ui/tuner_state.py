@@ -33,7 +33,7 @@ OWN_OBJECTIVE = "Preset's own"
 TABLE3_LABELS = {"Walk Fwd": "walk_fwd", "Walk Bkw": "walk_bkw", "Hop Fwd": "hop_fwd", "Hop Bkw": "hop_bkw",
                  "Run": "run"}
 OBJECTIVE_CHOICES: tuple[str, ...] = (OWN_OBJECTIVE, *TABLE3_LABELS)
-# the time steps the tuner simulates at (s): the presets' own, and two finer ones where a gait of the physics also
+# the time steps the tuner simulates at (s): the default (the rows' step), and two finer ones where a gait of the physics also
 # lasts (docs/results.md, "Time steps"; the fine-step hop of "Hops at the finer time steps" needs 0.5 ms)
 TIMESTEP_CHOICES = {"1 ms": DEFAULT_TIMESTEP, "0.5 ms": DEFAULT_TIMESTEP / 2, "0.25 ms": DEFAULT_TIMESTEP / 4}
 
