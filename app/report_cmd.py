@@ -162,7 +162,8 @@ def twin_report(p, s: dict, t_end: float) -> dict:
     """The gait row's stability of a preset with strides: its twins' fall times (s, t_end if they last),
     their growth per stride (None where too few strides to estimate), stability.growth_bound for its
     strides, and whether it settles: no fall, every growth below that bound and every twin lasting t_end."""
-    none = {"twins_fall_at": None, "growth_per_stride": None, "growth_bound": None, "twins_settle": False}
+    none = {"twins_fall_at": None, "growth_per_stride": None, "growth_bound": None, "twins_settle": False,
+            "twins_eps": None}
     if not s["stride_duration"]:
         return none
     tw = stability.preset_twins(p, t_end, probes=PROBES)
@@ -171,7 +172,7 @@ def twin_report(p, s: dict, t_end: float) -> dict:
     settle = (not s["fell"] and all(g is not None and g < bound for g in growth)
               and bool(np.all(tw.survival >= t_end - 1e-6)))
     return {"twins_fall_at": [float(x) for x in tw.survival], "growth_per_stride": growth, "growth_bound": bound,
-            "twins_settle": settle}
+            "twins_settle": settle, "twins_eps": [float(e) for e in tw.eps]}
 
 
 def fmt(v, spec=".2f") -> str:
@@ -217,9 +218,11 @@ def run(args) -> int:
         cells = [f"{fmt(s[f'R_{c}'])} ({fmt(s[f'shift_{c}'], '.0f')}%)" for c in ("hip", "knee", "ankle", "grf")]
         cells.append(fmt(s["knee_stance_peak"], "+.1f"))
         print(f"| {name} | {s['reference']} | " + " | ".join(cells) + " |")
-    print(f"\nStability: twins {stability.EPS:g} rad/s apart in their start velocities along probes 0-{PROBES - 1}, "
-          "over the same time; growth of their difference per stride (e-folds, from the right heel strikes) "
-          "against the bound at which round-off alone reaches order 1 in that time")
+    print(f"\nStability: twins {stability.EPS:g} rad/s apart in their start velocities along probes 0-{PROBES - 1} "
+          f"(* {', '.join(f'{e:g}' for e in stability.EPS_LADDER[1:])} rad/s where {stability.EPS:g} leaves the "
+          f"linear regime within {stability.MIN_STRIDES} strides), over the same time; growth of their difference "
+          "per stride (e-folds, from the right heel strikes) against the bound at which round-off alone reaches "
+          "order 1 in that time")
     print("| preset | twins fall at (s) | growth per stride | bound | growth below the bound, twins last |")
     print("|---|---|---|---|---|")
     for name, s in rows:
@@ -228,7 +231,8 @@ def run(args) -> int:
             continue
         verdict = "yes" if s["twins_settle"] else ("no: falls itself at %.2f s" % s["t_sim"] if s["fell"] else "no")
         print(f"| {name} | {', '.join(f'{x:.1f}' for x in s['twins_fall_at'])} | "
-              f"{', '.join(fmt(g) for g in s['growth_per_stride'])} | {fmt(s['growth_bound'])} | {verdict} |")
+              f"{', '.join(fmt(g) + ('*' if e != stability.EPS else '') for g, e in zip(s['growth_per_stride'], s['twins_eps']))} | "
+              f"{fmt(s['growth_bound'])} | {verdict} |")
     if sweep:
         print(f"\nTime steps: each preset run at {sweep} steps from 1 ms down to 0.5 ms over the same time "
               f"(step_sweep.png); a gait of the physics lasts at every one")

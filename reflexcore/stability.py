@@ -32,6 +32,10 @@ from .preset import objective_for
 _Q = [i for i, c in enumerate(COORDS) if c != "pelvis_tx"]
 VELOCITY_SCALE = 0.1  # s: a velocity difference of 1 rad/s weighs as 0.1 rad
 EPS = 1e-4            # rad/s (m/s): size of the twins' initial-velocity perturbation
+# rad/s: preset_twins measures a probe again at the next size where its twins leave the linear regime (pass
+# CAP) before MIN_STRIDES heel strikes: a gait with a near-threshold event (a swing foot that brushes the
+# floor or not) jumps 0.2 apart within three strides at 1e-4 and then stays bounded.
+EPS_LADDER = (EPS, 1e-6)
 CAP = 0.2             # section distance where the linear regime ends
 NO_ESTIMATE = 3.0     # slope reported with fewer than MIN_STRIDES comparable touchdowns (unknown: rank as unstable)
 MIN_STRIDES = 4
@@ -84,6 +88,7 @@ class Twins:
     growth: np.ndarray    # growth_per_stride (log|mu| per stride)
     survival: np.ndarray  # s, when the first of the two twins fell (t_end if neither did)
     residual: np.ndarray  # cycle_residual of the first twin
+    eps: np.ndarray       # rad/s (m/s), the probe's size
 
 
 def probe_seeds(params) -> np.ndarray:
@@ -116,7 +121,8 @@ def twin_growth(sim, params, coords, velocities, t_end: float, *, eps: float = E
         return touchdown_states(r.time, r.coords, r.velocities, r.grf[:, 0, 1], th)
     a = [states(i) for i in range(n)]
     growth = np.array([growth_per_stride(a[i], states(n + i)) for i in range(n)])
-    return Twins(growth, np.minimum(sim.t_sim[:n], sim.t_sim[n:]), np.array([cycle_residual(x) for x in a]))
+    return Twins(growth, np.minimum(sim.t_sim[:n], sim.t_sim[n:]), np.array([cycle_residual(x) for x in a]),
+                 np.full(n, float(eps)))
 
 
 def growth_bound(t_end: float, stride_duration: float) -> float:
@@ -126,13 +132,28 @@ def growth_bound(t_end: float, stride_duration: float) -> float:
     return math.log(1.0 / np.finfo(float).eps) * stride_duration / t_end
 
 
-def preset_twins(preset, t_end: float, *, probes: int = 3, nthread: int | None = None) -> Twins:
+def preset_twins(preset, t_end: float, *, probes: int = 3, nthread: int | None = None,
+                 ladder: tuple[float, ...] = EPS_LADDER) -> Twins:
     """twin_growth of a preset's parameters from its own start on its own physics, one twin pair along
-    each probe direction of seeds 0 .. probes-1 (the gait rows' stability report)."""
+    each probe direction of seeds 0 .. probes-1 (the gait rows' stability report), at ladder[0]; a probe
+    with no estimate (too few strides inside the linear regime) is run again along the same direction
+    at each next size of the ladder until one measures it (Twins.eps says which)."""
     from .simulator import BatchSimulator
-    sim = BatchSimulator(2 * probes, nthread=nthread, physics=preset.physics)
-    return twin_growth(sim, np.repeat(np.asarray(preset.params, float)[None], probes, axis=0), preset.qpos_si(),
-                       preset.qvel_si(), t_end, seed=np.arange(probes))
+    P = np.repeat(np.asarray(preset.params, float)[None], probes, axis=0)
+    seeds = np.arange(probes)
+
+    def twins(rows, eps):
+        sim = BatchSimulator(2 * int(rows.sum()), nthread=nthread, physics=preset.physics)
+        return twin_growth(sim, P[rows], preset.qpos_si(), preset.qvel_si(), t_end, eps=eps, seed=seeds[rows])
+    tw = twins(np.ones(probes, bool), ladder[0])
+    for eps in ladder[1:]:
+        redo = tw.growth >= NO_ESTIMATE
+        if not redo.any():
+            break
+        again = twins(redo, eps)
+        for f in dataclasses.fields(Twins):
+            getattr(tw, f.name)[redo] = getattr(again, f.name)
+    return tw
 
 
 def perturbed_start(preset, dv):

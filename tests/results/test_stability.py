@@ -161,3 +161,23 @@ def test_the_report_tells_a_settled_run_from_an_unstable_hop(tmp_path):
         assert (sweep[0]["t_sim"], sweep[0]["velocity"], sweep[0]["fell"]) == (row["t_sim"], row["velocity"], row["fell"])
     assert all(s["fell"] and s["t_sim"] < 10 for s in hop["step_sweep"]), hop["step_sweep"]
     assert "| hop_fwd | 0 of 3 |" in r.stdout and (tmp_path / "step_sweep.png").stat().st_size > 10_000
+
+
+def test_a_probe_that_leaves_the_linear_regime_at_once_is_measured_again_smaller():
+    """preset_twins's ladder on walk_fwd (10 s): along some probes its twins 1e-4 rad/s apart jump past the linear
+    regime's cap within three heel strikes (no estimate); preset_twins measures exactly those again at 1e-6, along
+    the same direction, and gives what twin_growth gives there, and keeps the 1e-4 result of the others."""
+    p = load_preset("walk_fwd")
+    P = np.repeat(p.params[None], 3, axis=0)
+    seeds = np.arange(3)
+    big = stability.twin_growth(BatchSimulator(6, nthread=1, physics=p.physics), P, p.qpos_si(), p.qvel_si(), 10.0,
+                                eps=1e-4, seed=seeds)
+    small = stability.twin_growth(BatchSimulator(6, nthread=1, physics=p.physics), P, p.qpos_si(), p.qvel_si(), 10.0,
+                                  eps=1e-6, seed=seeds)
+    tw = stability.preset_twins(p, 10.0, probes=3, nthread=1)
+    redo = big.growth >= stability.NO_ESTIMATE
+    assert 0 < redo.sum() < 3, big.growth
+    assert np.all(small.growth < stability.NO_ESTIMATE), small.growth
+    np.testing.assert_array_equal(tw.eps, np.where(redo, 1e-6, 1e-4))
+    np.testing.assert_array_equal(tw.growth, np.where(redo, small.growth, big.growth))
+    np.testing.assert_array_equal(tw.survival, np.where(redo, small.survival, big.survival))
