@@ -1,4 +1,4 @@
-"""reflexcore.speed_creep and tools/speed_creep.py on walk_fwd's 4 s runs: the speed gradient against the
+"""reflexcore.speed_creep and tools/speed_creep.py on walk_fwd_unclimbed's 4 s runs: the speed gradient against the
 speed of real steps, the round's survival filter and choice, and the tool's checkpoint, resume and refusals."""
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ def _speed(p, X, dt=0.001, s=CreepSettings(**SHORT)):
 
 
 def test_speed_gradient_predicts_the_speed_of_small_steps_along_it():
-    p = load_preset("walk_fwd")
+    p = load_preset("walk_fwd_unclimbed")
     v0, g = speed_gradient(p, p.params, CreepSettings(**SHORT), 1, index=FEW)
     assert np.count_nonzero(g) == len(FEW) and not np.any(np.delete(g, FEW))
     assert v0 == pytest.approx(_speed(p, p.params)[0][0], abs=1e-12)
@@ -39,7 +39,7 @@ def test_speed_gradient_predicts_the_speed_of_small_steps_along_it():
 
 
 def test_speed_gradient_takes_the_one_sided_difference_at_a_bound():
-    p = load_preset("walk_fwd")
+    p = load_preset("walk_fwd_unclimbed")
     x = p.params.copy()
     i = pathway.PARAM_INDEX["c.GLU"]
     x[i] = pathway.UPPER[i]
@@ -52,7 +52,7 @@ def test_speed_gradient_takes_the_one_sided_difference_at_a_bound():
 
 
 def test_creep_round_moves_to_the_survivor_of_every_step_nearest_the_target():
-    p = load_preset("walk_fwd")
+    p = load_preset("walk_fwd_unclimbed")
     s = CreepSettings(target=1.5, candidates=16, sigma=0.03, step=0.05, seed=3, **SHORT)
     v0, g = speed_gradient(p, p.params, s, 1, index=FEW)
     x, v, n = creep_round(p, p.params, v0, g, np.random.default_rng(s.seed), s, 1)
@@ -70,7 +70,7 @@ def test_creep_round_moves_to_the_survivor_of_every_step_nearest_the_target():
 
 
 def test_creep_round_stays_put_when_nothing_survives():
-    p = load_preset("walk_fwd")
+    p = load_preset("walk_fwd_unclimbed")
     s = CreepSettings(target=1.5, candidates=4, sigma=1.0, step=0.0, **SHORT)  # gains scattered over their range
     g = np.ones(71)
     x, v, n = creep_round(p, p.params, 1.1, g, np.random.default_rng(0), s, 1)
@@ -94,7 +94,7 @@ def _tool(*args):
 
 
 def test_tool_resumes_bit_for_bit_and_refuses_what_it_must(tmp_path):
-    start = str(ROOT / "presets" / "walk_fwd.toml")
+    start = str(ROOT / "presets" / "walk_fwd_unclimbed.toml")
     opts = ["--target", "1.3", "--duration", "3", "--speed-from", "1", "--candidates", "4", "--sigma", "0.01",
             "--threads", "1"]
     a, b = tmp_path / "a.toml", tmp_path / "b.toml"

@@ -454,7 +454,7 @@ def test_serve_parser_defaults_and_bad_preset():
     ap = argparse.ArgumentParser()
     serve_cmd.add_parser(ap.add_subparsers(dest="command"))
     a = ap.parse_args(["serve"])
-    assert (a.host, a.port, a.preset, a.rerun_port, a.func) == ("127.0.0.1", 8080, "walk_fwd_tunable_paper", None, serve_cmd.run)
+    assert (a.host, a.port, a.preset, a.rerun_port, a.func) == ("127.0.0.1", 8080, "walk_fwd", None, serve_cmd.run)
     a = ap.parse_args(["serve", "--host", "0.0.0.0", "--port", "0", "--preset", "x", "--rerun-port", "9100"])
     assert (a.host, a.port, a.preset, a.rerun_port) == ("0.0.0.0", 0, "x", 9100)
     with pytest.raises(SystemExit):

@@ -256,31 +256,25 @@ def test_the_scone_start_walker_walks_at_the_rows_speed_on_the_papers_whole_phys
     assert r.fell and r.t_sim < 2.0, r.t_sim
 
 
-def test_walk_fwd_meets_the_whole_walk_fwd_row_on_the_papers_whole_physics():
+def test_walk_fwd_meets_the_whole_walk_fwd_row_and_takes_most_nudges():
     """walk_fwd (README, 'Gait presets'): found fresh from the shared initial mean on the paper's contact,
-    activation and start. It walks 30 s at 1 ms in the walk class at the Walk Fwd row's 1.20 +- 0.05 m/s
-    (measured 1.232), with all four curves correlating with Winter at least as the paper's did (.90/.89/.79/.93;
-    measured .908/.908/.866/.943); it also walks 30 s at 0.5 and 0.25 ms, its twins along three probes grow
-    slower per stride than the 30 s bound, at least 4 of the gait test's 8 nudges walk on, and the initial mean
-    it was searched from falls within 2 s from the same start."""
+    activation and start (walk_fwd_unclimbed), climbed for survival under parameter noise of 0.001, then blended
+    back 0.25 of the way. It walks 30 s at 1 ms in the walk class at the Walk Fwd row's 1.20 +- 0.05 m/s
+    (measured 1.242) with all four curves correlating with Winter at least as the paper's did (.90/.89/.79/.93;
+    measured .909/.908/.867/.942); it also walks 30 s at 0.5 and 0.25 ms, its twins along three probes grow slower
+    per stride than the 30 s bound, at least 6 of the gait test's 8 nudges walk on (the issue's tunability aim;
+    measured 7), more than of walk_fwd_unclimbed's (4), and the initial mean falls within 2 s from the same start."""
     from reflexcore.physics import PAPER
-    _meets_the_walk_fwd_row(_walker("walk_fwd", PAPER, "walk_fwd", 4, "initial_mean"))
+    _meets_the_walk_fwd_row(_walker("walk_fwd", PAPER, "walk_fwd", 6, "initial_mean"))
+    alive = _nudged_survivors("walk_fwd", "walk_fwd_unclimbed")
+    assert alive["walk_fwd"] > alive["walk_fwd_unclimbed"], alive
 
 
-def test_walk_fwd_tunable_paper_keeps_the_row_and_takes_more_nudges_than_walk_fwd():
-    """walk_fwd_tunable_paper (README, 'Results'): walk_fwd climbed for survival under parameter noise of 0.001,
-    then blended back 0.25 of the way. On the paper's physics it keeps the whole Walk Fwd row (measured 1.242 m/s,
-    R .909/.908/.867/.942), walks 30 s at 0.5 and 0.25 ms too, and of the gait test's 8 nudges at least 6 walk on
-    (measured 7), more than of walk_fwd's (4). Its twins along three probes walk 30 s (their growth per stride is
-    not asserted: along two of three probes the twins jump past the linear regime's cap within three strides, so none
-    is measured there)."""
-    from reflexcore import stability
+def test_walk_fwd_unclimbed_meets_the_whole_walk_fwd_row_too():
+    """walk_fwd_unclimbed (the search's walker before the climb): the whole Walk Fwd row at 1 ms (measured 1.232 m/s,
+    R .908/.908/.866/.943), 30 s at 0.5 and 0.25 ms, twins below the 30 s bound, at least 4 of the 8 nudges."""
     from reflexcore.physics import PAPER
-    _meets_the_walk_fwd_row(_at_three_steps("walk_fwd_tunable_paper", PAPER, "walk_fwd"))
-    alive = _nudged_survivors("walk_fwd_tunable_paper", "walk_fwd")
-    assert alive["walk_fwd_tunable_paper"] >= 6 and alive["walk_fwd_tunable_paper"] > alive["walk_fwd"], alive
-    twins = stability.preset_twins(load_preset("walk_fwd_tunable_paper"), 30.0, probes=3)
-    assert np.all(twins.survival >= 30.0 - 1e-6), twins.survival
+    _meets_the_walk_fwd_row(_walker("walk_fwd_unclimbed", PAPER, "walk_fwd", 4, "initial_mean"))
 
 
 def _meets_the_walk_fwd_row(s: dict) -> None:
