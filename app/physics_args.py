@@ -1,10 +1,10 @@
-"""--contact, --activation, --start and --start-mix: the physics a command runs on (reflexcore.physics)."""
+"""--contact, --activation, --start, --limits and --start-mix: the physics a command runs on (reflexcore.physics)."""
 from __future__ import annotations
 
 import argparse
 import dataclasses
 
-from reflexcore.physics import FIELDS, MIX, Physics
+from reflexcore.physics import FIELDS, MIX, Physics, PhysicsError
 from reflexcore.preset import PresetError
 
 
@@ -19,7 +19,8 @@ def _mix(text: str) -> float:
 
 
 def add_physics_options(p, default_text: str) -> None:
-    """Add --contact, --activation, --start, --start-mix to the argparse parser p; default_text goes into their help."""
+    """Add --contact, --activation, --start, --limits, --start-mix to the argparse parser p; default_text goes into
+    their help."""
     for name, choices in FIELDS.items():
         p.add_argument(f"--{name}", choices=choices, default=None, help=f"{name} ({default_text})")
     p.add_argument("--start-mix", type=_mix, default=None, dest=MIX,
@@ -37,4 +38,7 @@ def physics_of(args, base: Physics) -> Physics:
         given.update(start="controller", start_mix=mix)
     elif "start" in given:
         given["start_mix"] = 1.0
-    return dataclasses.replace(base, **given)
+    try:
+        return dataclasses.replace(base, **given)
+    except PhysicsError as e:  # a combination the fields refuse, e.g. --limits implicit --contact mujoco
+        raise PresetError(str(e)) from None

@@ -42,7 +42,7 @@ def command_line(source: str, settings: OptimizeSettings, *, seeds: int = 1, out
         from reflexcore.physics import PAPER
         for k, v in physics.to_dict().items():
             if v != getattr(PAPER, k):
-                a += [f"--{k}", v]
+                a += [f"--{k.replace('_', '-')}", str(v)]
     return shlex.join(a)
 
 

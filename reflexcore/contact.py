@@ -136,7 +136,8 @@ def sphere_force(depth_m, penetration_rate_mps, slip_speed_mps, params: ContactP
 
 # --- the kernel's part: forces of every sphere of one simulation, linearly implicit ----------------
 N_SPHERES = 4
-NROW = 2 * N_SPHERES  # rows (x, z) of each sphere
+N_LIMITS = 6  # joint limits the solve can hold (hip, knee and ankle of each leg: model.LIMITED_COORDS)
+NROW = 2 * N_SPHERES + N_LIMITS  # rows: (x, z) of each touching sphere, then one per joint past its limit
 
 
 @njit(cache=True, nogil=True)
@@ -188,7 +189,8 @@ def work_array(nv: int) -> np.ndarray:
 
 @njit(cache=True, nogil=True)
 def implicit_forces(geom_xpos, xanchor, xaxis, qvel, qacc, qLD, qLDiagInv, sphere_geom, chain, dof_hinge,
-                    rowadr, rownnz, colind, radius, tab, dt, use_acc, qfrc_prev, qfrc, cforce, work):
+                    rowadr, rownnz, colind, radius, tab, dt, use_acc, qfrc_prev, qfrc, cforce, work,
+                    qpos, lim_q, lim_v, lim_tab, with_limits):
     """Contact forces of the four spheres of one simulation, added to qfrc (nv,) as J^T F; returns how many touch.
 
     Linearly implicit: each force is taken at the end of the step, F = F_el + theta dt K v_new - S v_new
@@ -202,6 +204,10 @@ def implicit_forces(geom_xpos, xanchor, xaxis, qvel, qacc, qLD, qLDiagInv, spher
     qfrc_prev (nv,): this contact's generalised force of the last step. cforce (4, 2): the force (x, z) on
     each sphere's foot (N). work: work_array(nv) scratch.
     Each contact point is the middle of the overlap, (x, y, -d/2) for a sphere centre at height R - d.
+    with_limits = 1: each joint past its limit (qpos[lim_q] outside lim_tab's lower, upper; lim_v its dof) joins
+    the same solve as a row with J = e_dof, F_el = -k (q - limit) and E = -(b + theta dt k) (lim_tab's stiffness
+    Nm/rad, damping Nm s/rad): the one-sided spring-damper of kernel.limit_torques, taken at the end of the step
+    together with the contact it pushes against; qfrc_prev then holds the limits' torques too.
     """
     nv = qvel.shape[0]
     c0 = NROW + 1
@@ -253,11 +259,29 @@ def implicit_forces(geom_xpos, xanchor, xaxis, qvel, qacc, qLD, qLDiagInv, spher
         E[rz_] = -dfn - THETA * dt * 1.5 * fh / depth            # normal damping and Hertz stiffness
         who[na] = s
         na += 1
-    if na == 0:
+    nr = 2 * na
+    if with_limits:
+        for lim in range(lim_q.shape[0]):
+            q = qpos[lim_q[lim]]
+            lo, hi, kl, bl = lim_tab[lim, 0], lim_tab[lim, 1], lim_tab[lim, 2], lim_tab[lim, 3]
+            if q > hi:
+                el = -kl * (q - hi)
+            elif q < lo:
+                el = -kl * (q - lo)
+            else:
+                continue
+            dof = lim_v[lim]
+            for j in range(nv):
+                JT[j, nr] = 0.0
+            JT[dof, nr] = 1.0
+            vel[nr] = qvel[dof]
+            rhs[nr] = el
+            E[nr] = -bl - THETA * dt * kl                        # limit damping and stiffness
+            nr += 1
+    if nr == 0:
         for j in range(nv):
             qfrc_prev[j] = 0.0
         return 0
-    nr = 2 * na
     # A = J M^-1 J^T = Z' D^-1 Z and J M^-1 qfrc_prev = Z' D^-1 w, with [Z, w] = L^-T [J^T, qfrc_prev]
     for i in range(nv):
         for r in range(nr):
@@ -295,6 +319,11 @@ def implicit_forces(geom_xpos, xanchor, xaxis, qvel, qacc, qLD, qLDiagInv, spher
             g_ = JT[j, 2 * a] * fx + JT[j, 2 * a + 1] * fz
             qfrc[j] += g_
             qfrc_prev[j] += g_
+    for r in range(2 * na, nr):
+        for j in range(nv):
+            g_ = JT[j, r] * rhs[r]
+            qfrc[j] += g_
+            qfrc_prev[j] += g_
     return na
 
 
@@ -306,16 +335,21 @@ def csr_table(model) -> np.ndarray:
 
 
 def add_forces(model, data, sphere_geom, chain, hinge, params: ContactParams, qfrc_prev: np.ndarray,
-               first: bool = False) -> np.ndarray:
+               first: bool = False, limits=None) -> np.ndarray:
     """Add the four spheres' forces at data's state to data.qfrc_applied (plain MjData, e.g. in tests).
 
     Needs data's kinematics and mass matrix current and data.qacc from the last mj_step (first=True
     before the first step). qfrc_prev (nv,): the contact's generalised force of the last call, updated
-    in place. Returns (4, 2): each sphere's (x, z) force on the foot (N)."""
+    in place. limits: None, or (qpos address (n,), dof address (n,), table (n, 4) lower, upper, stiffness, damping)
+    of joint limits solved with the contact (implicit_forces' with_limits). Returns (4, 2): each sphere's (x, z)
+    force on the foot (N)."""
     cforce = np.zeros((N_SPHERES, 2))
     work = work_array(model.nv)
     implicit_forces(data.geom_xpos, data.xanchor, data.xaxis, data.qvel, data.qacc, data.qLD, data.qLDiagInv,
                     np.asarray(sphere_geom, np.int64), np.asarray(chain, np.int64), np.asarray(hinge, np.int64),
                     *csr_table(model), params.radius, params.table(), float(model.opt.timestep), int(not first),
-                    qfrc_prev, data.qfrc_applied, cforce, work)
+                    qfrc_prev, data.qfrc_applied, cforce, work, data.qpos,
+                    *((np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4)), 0) if limits is None else
+                      (np.asarray(limits[0], np.int64), np.asarray(limits[1], np.int64),
+                       np.asarray(limits[2], float), 1)))
     return cforce

@@ -25,6 +25,7 @@ N_SEG = 8  # segments whose COM x enters the objective's distance (model.SEGMENT
 # Contact codes of the kernel (reflexcore.physics names).
 CONTACT_MUJOCO, CONTACT_HUNT_CROSSLEY = 0, 1
 CONTACT_CODES = {"mujoco": CONTACT_MUJOCO, "hunt_crossley": CONTACT_HUNT_CROSSLEY}
+LIMIT_CODES = {"explicit": 0, "implicit": 1}  # joint limits applied explicitly, or solved with the contact
 
 # Divergence guards: a state beyond these is not a gait but a numerical blow-up.
 MAX_QVEL = 200.0   # rad/s or m/s
@@ -84,7 +85,7 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
     mus: (4, 18) fmax, lopt, lslack, width; net: (4, 31) pathway target, source, kL and kF param index;
     lim_idx: (2, n_limits) qpos and dof address; idx: root body, GRF sensor addresses r/l, the segment
     bodies, then the qpos address of each COORD. Returns the number of simulations still running.
-    modes: (contact code, activation code). Hunt-Crossley contact (reflexcore.contact.implicit_forces)
+    modes: (contact code, activation code, limits code: 1 solves the joint limits with the Hunt-Crossley contact). Hunt-Crossley contact (reflexcore.contact.implicit_forces)
     reads geom_xpos, xanchor, xaxis and MuJoCo's factor of the mass matrix (qLD, qLDiagInv) of each simulation; sphere_geom, chain and
     dof_hinge index the spheres and their dofs, m_csr (3, ...) MuJoCo's M_rowadr, M_rownnz, M_colind
     (padded), ctab the six constants then the radius; cforce (N, 4, 2) receives each sphere's (x, z) force,
@@ -101,6 +102,7 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
     nm = L.shape[1]
     D = histL.shape[1]
     contact_mode, act_mode = modes[0], modes[1]
+    implicit_limits = modes[2] == 1 and contact_mode == CONTACT_HUNT_CROSSLEY
     nv = qvel.shape[1]
     radius = ctab[6]
     running = 0
@@ -147,7 +149,8 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
         if contact_mode == CONTACT_HUNT_CROSSLEY:
             implicit_forces(geom_xpos[i], xanchor[i], xaxis[i], qvel[i], qacc[i], qLD[i], qLDiagInv[i], sphere_geom, chain,
                             dof_hinge, m_csr[0], m_csr[1], m_csr[2], radius, ctab, dt, 0 if first else 1,
-                            qfrc_contact[i], qfrc[i], cforce[i], work)
+                            qfrc_contact[i], qfrc[i], cforce[i], work, qpos[i], lim_q, lim_v, lim_tab,
+                            1 if implicit_limits else 0)
         # foot contacts at k: a contact that ends within scuff_max of its start is a scuff
         for leg in range(2):
             if contact_mode == CONTACT_HUNT_CROSSLEY:
@@ -210,6 +213,7 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
         # actuator forces and limit torques (added to the contact's) for the next physics step
         for m in range(nm):
             ctrl[i, m] = -force[i, m]
-        limit_torques(qpos[i], qvel[i], lim_q, lim_v, lim_tab, qfrc[i])
+        if not implicit_limits:
+            limit_torques(qpos[i], qvel[i], lim_q, lim_v, lim_tab, qfrc[i])
         running += 1
     return running

@@ -1,18 +1,20 @@
 """Which physics a simulation runs on: foot contact, activation dynamics and the start of the muscles.
 
 The paper's engine (Hyfydy) uses Hunt-Crossley spheres with OpenSim's friction, Hyfydy's activation
-dynamics and SCONE's start (activations from the controller's first output). The presets found
+dynamics and SCONE's start (activations from the controller's first output). How the joint-limit springs are
+integrated (`limits`) changes no equation, only the 1 ms step's error (docs/physics.md, "Numerics"). The presets found
 before that physics existed ran on MuJoCo's soft contact, OpenSim's activation dynamics and a relaxed
 start; a preset names the physics it was found on, so each keeps playing on its own.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 CONTACTS = ("hunt_crossley", "mujoco")
 ACTIVATIONS = ("hyfydy", "opensim")
 STARTS = ("controller", "relaxed")
-FIELDS = {"contact": CONTACTS, "activation": ACTIVATIONS, "start": STARTS}
+LIMITS = ("explicit", "implicit")
+FIELDS = {"contact": CONTACTS, "activation": ACTIVATIONS, "start": STARTS, "limits": LIMITS}
 MIX = "start_mix"  # the one numeric field
 KEYS = (*FIELDS, MIX)  # every key of a [physics] table
 # s: the time steps every entry point accepts (simulate, bench, optimize, the staged search). Above
@@ -30,12 +32,17 @@ class Physics:
     activation: 'hyfydy' (da/dt = (u - a)(c1 u + c2)) or 'opensim' (tau scaled by 0.5 + 1.5 a);
     start: 'controller' (SCONE: activations from the controller's first output) or 'relaxed' (all 0.01);
     start_mix (controller start only, 0-1): the activations start at 0.01 + start_mix x (the controller's
-    - 0.01), so a search can move a gait from the relaxed start (0) to SCONE's (1) in steps."""
+    - 0.01), so a search can move a gait from the relaxed start (0) to SCONE's (1) in steps;
+    limits: the joint-limit spring-dampers applied from the step's start state ('explicit', what every preset
+    before 'implicit' was found on) or solved with the Hunt-Crossley contact, linearly implicit like its
+    dampers ('implicit'; hunt_crossley contact only): with a grounded foot past its ankle limit the explicit
+    damper chatters at 1 ms, every other step (docs/physics.md, "Numerics")."""
 
     contact: str = "hunt_crossley"
     activation: str = "hyfydy"
     start: str = "controller"
     start_mix: float = 1.0
+    limits: str = "explicit"
 
     def __post_init__(self) -> None:
         for name, allowed in FIELDS.items():
@@ -47,21 +54,30 @@ class Physics:
             raise PhysicsError(f"physics.{MIX} = {m!r} out of range [0, 1]")
         if self.start != "controller" and m != 1.0:
             raise PhysicsError(f"physics.{MIX} applies to the controller start only (start = {self.start!r})")
+        if self.limits == "implicit" and self.contact != "hunt_crossley":
+            raise PhysicsError("physics.limits = 'implicit' needs contact = 'hunt_crossley' (the limits are solved "
+                               "with its contact)")
         object.__setattr__(self, MIX, float(m))
 
     def to_dict(self) -> dict:
-        """The fields; start_mix only where it is not 1 (SCONE's start), as presets before it record."""
+        """The fields; start_mix only where it is not 1 (SCONE's start) and limits only where implicit, as
+        presets before them record."""
         d = asdict(self)
         if self.start_mix == 1.0:
             del d[MIX]
+        if self.limits == "explicit":
+            del d["limits"]
         return d
 
     @property
     def label(self) -> str:
-        """Short human-readable name, e.g. 'paper (hunt_crossley, hyfydy, controller start)'."""
-        kind = "paper" if self == PAPER else ("legacy" if self == LEGACY else "custom")
+        """Short human-readable name, e.g. 'paper (hunt_crossley, hyfydy, controller start)'; ', implicit
+        limits' where they are (the same physics, integrated with less error)."""
+        same = replace(self, limits="explicit")
+        kind = "paper" if same == PAPER else ("legacy" if same == LEGACY else "custom")
         mix = f" x {self.start_mix:g}" if self.start_mix != 1.0 else ""
-        return f"{kind} ({self.contact}, {self.activation}, {self.start} start{mix})"
+        lim = ", implicit limits" if self.limits == "implicit" else ""
+        return f"{kind} ({self.contact}, {self.activation}, {self.start} start{mix}{lim})"
 
 
 PAPER = Physics()                                  # what the paper ran; the default of a new search

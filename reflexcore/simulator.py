@@ -118,7 +118,8 @@ class BatchSimulator:
             raise TypeError("physics must be a reflexcore.physics.Physics")
         self.physics = physics
         self.model = model if model is not None else load_model(timestep)
-        self._modes = np.array([kernel.CONTACT_CODES[physics.contact], activation_code(physics.activation)], np.int64)
+        self._modes = np.array([kernel.CONTACT_CODES[physics.contact], activation_code(physics.activation),
+                                kernel.LIMIT_CODES[physics.limits]], np.int64)
         if physics.contact == "hunt_crossley":
             self.model.opt.disableflags |= hunt_crossley_disable_flags(self.model)
         self.dt = float(self.model.opt.timestep)

@@ -41,6 +41,8 @@ def test_physics_round_trips_and_defaults():
     ('[physics]\nactivation = 3\n', "physics.activation = 3 unknown: one of hyfydy, opensim"),
     ('[physics]\nstart = "warm"\n', "physics.start = 'warm' unknown: one of controller, relaxed"),
     ('[physics]\nfriction = "x"\n', "physics.friction is not a field"),
+    ('[physics]\nlimits = "soft"\n', "physics.limits = 'soft' unknown: one of explicit, implicit"),
+    ('[physics]\ncontact = "mujoco"\nlimits = "implicit"\n', "physics.limits = 'implicit' needs contact = 'hunt_crossley'"),
 ])
 def test_bad_physics_in_a_preset_names_the_field(table, field, tmp_path):
     with pytest.raises(PresetError, match=field.replace("(", r"\(").replace(")", r"\)")):
@@ -110,3 +112,22 @@ def test_a_new_search_runs_on_the_papers_physics_unless_told(tmp_path):
     assert "--contact mujoco" in cmd and "--activation opensim" in cmd and "--start relaxed" in cmd
     assert "--contact" not in a.meta["optimize"]["command"]
     assert not (a.params == b.params).all()      # the two physics scored the candidates differently
+
+
+def test_implicit_limits_round_trip_and_presets_without_them_read_as_explicit(tmp_path):
+    """limits is written only where implicit (every earlier preset reads as explicit, what it was found on); the
+    label names it; --limits on the command line runs on it and `simulate --json` reports it."""
+    imp = Physics(limits="implicit")
+    p = dataclasses.replace(load_preset("walk_fwd_mujoco"), physics=imp)
+    text = dumps_preset(p)
+    assert 'limits = "implicit"' in text and loads_preset(text).physics == imp
+    assert "limits" not in dumps_preset(load_preset("walk_fwd")) and load_preset("walk_fwd").physics.limits == "explicit"
+    assert imp.label == "paper (hunt_crossley, hyfydy, controller start, implicit limits)"
+    cmd = [sys.executable, "-m", "app", "simulate", "walk_fwd", "--duration", "0.5", "--json"]
+    a = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout)
+    b = json.loads(subprocess.run(cmd + ["--limits", "implicit"], capture_output=True, text=True, check=True).stdout)
+    assert a["physics"] == PAPER.to_dict() and b["physics"] == imp.to_dict()
+    assert a["distance"] != b["distance"]  # walk_fwd's stance knee is in its limit
+    r = subprocess.run(cmd + ["--limits", "implicit", "--contact", "mujoco"], capture_output=True, text=True)
+    assert r.returncode == 2 and "physics.limits = 'implicit' needs contact = 'hunt_crossley'" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
