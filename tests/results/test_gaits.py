@@ -55,7 +55,7 @@ def test_walk_bkw_is_walk_fwd_time_reversed():
     assert all(bkw.init_velocities[c] == -fwd.init_velocities[c] for c in COORDS)
 
 
-@pytest.mark.parametrize("name, direction", [("hop_fwd", 1), ("hop_bkw", -1)])
+@pytest.mark.parametrize("name, direction", [("hop_fwd", 1), ("hop_bkw_mujoco", -1)])
 def test_hops_start_with_legs_in_phase(name, direction):
     p = load_preset(name)
     for j in ("hip_flexion", "knee_angle", "ankle_angle"):
@@ -78,7 +78,7 @@ ROWS = {
     "hop_bkw": (lambda v: v <= -1.0, "hop"),
     "run": (lambda v: v >= 3.0, "run"),
 }
-REACHED = {"walk_fwd", "walk_bkw", "run"}  # presets that meet their row today (README, 'Gait presets')
+REACHED = {"walk_fwd", "walk_bkw", "run", "hop_bkw"}  # presets that meet their row today (README, 'Gait presets')
 
 
 @functools.cache
@@ -471,3 +471,29 @@ def test_a_backward_hop_with_a_basin_at_the_finer_steps_falls_at_the_default_ste
     assert np.all(tw.growth < stability.growth_bound(30.0, abs(fine[0.0005]["stride_duration"]))), tw.growth
     assert np.all(tw.survival >= 30.0 - 1e-6), tw.survival
     assert simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics).fell
+
+
+def test_hop_bkw_hops_backwards_at_three_steps_with_its_limits_solved_with_the_contact():
+    """hop_bkw (README, 'Gait presets'): the fine-step hop searched again at 1 ms on the paper's whole physics with the
+    joint limits solved with the contact (Physics.limits = 'implicit'), then climbed for survival. It hops backwards
+    30 s in the hop class at 1, 0.5 and 0.25 ms at the row's speed (<= -1.0 m/s; measured -1.351, -1.353, -1.347),
+    the three within 0.05 m/s of each other; its twins along three probes hop 30 s and grow slower per hop than the
+    30 s bound (measured 0.26, 0.27, 0.18 against 0.77); at least 6 of the gait test's 8 nudges hop on (measured 7);
+    and the same parameters with the explicit limits fall within 10 s at 1 ms (measured 8.1 s)."""
+    import dataclasses
+    from reflexcore import stability
+    from reflexcore.physics import PAPER
+    p = load_preset("hop_bkw")
+    assert p.physics == dataclasses.replace(PAPER, limits="implicit") and p.objective == TABLE3["hop_bkw"]
+    runs = {dt: summarize(simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics, timestep=dt),
+                          p.objective) for dt in (0.001, 0.0005, 0.00025)}
+    for s in runs.values():
+        assert not s["fell"] and s["gait"] == "hop" and s["velocity"] <= -1.0, s
+    v = [s["velocity"] for s in runs.values()]
+    assert max(v) - min(v) < 0.05, v
+    tw = stability.preset_twins(p, 30.0, probes=3)
+    assert np.all(tw.growth < stability.growth_bound(30.0, abs(runs[0.001]["stride_duration"]))), tw.growth
+    assert np.all(tw.survival >= 30.0 - 1e-6), tw.survival
+    assert _nudged_survivors("hop_bkw")["hop_bkw"] >= 6
+    r = simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=PAPER)
+    assert r.fell and r.t_sim < 10.0, r.t_sim

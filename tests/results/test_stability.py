@@ -106,7 +106,7 @@ def test_the_backward_walker_settles_from_most_perturbed_starts_and_outlasts_the
 
 def test_parameter_neighbourhood_at_zero_sigma_repeats_the_centre_and_is_seeded():
     """sigma 0 gives n copies of the centre's own fall time; the same seed gives the same neighbours."""
-    hop = load_preset("hop_bkw")
+    hop = load_preset("hop_bkw_mujoco")
     np.testing.assert_allclose(stability.parameter_neighbourhood(hop, hop.params, 0.0, n=2, t_end=10.0), 8.362,
                                atol=0.01)
     a = stability.parameter_neighbourhood(hop, hop.params, 0.01, n=3, t_end=4.0, seed=7)
@@ -115,11 +115,11 @@ def test_parameter_neighbourhood_at_zero_sigma_repeats_the_centre_and_is_seeded(
 
 
 def test_the_hops_neighbours_all_fall_early_and_the_runs_do_not():
-    """README (hop provenance): 48 neighbours at sigma 0.002 (seed 1). hop_bkw's all fall by 5.6 s
+    """README (hop provenance): 48 neighbours at sigma 0.002 (seed 1). hop_bkw_mujoco's all fall by 5.6 s
     (measured max 5.57 s) although it survives 8.36 s itself: a lucky trajectory, which is why its
-    lengthening stages stall. 20 of run_mujoco's 48 run the full 30 s, and 47 outlast hop_bkw's longest (median
+    lengthening stages stall. 20 of run_mujoco's 48 run the full 30 s, and 47 outlast hop_bkw_mujoco's longest (median
     17.66 s); both on MuJoCo's contact, where they were found."""
-    hop, run = load_preset("hop_bkw"), load_preset("run_mujoco")
+    hop, run = load_preset("hop_bkw_mujoco"), load_preset("run_mujoco")
     h = stability.parameter_neighbourhood(hop, hop.params, 0.002, t_end=10.0, nthread=2)
     r = stability.parameter_neighbourhood(run, run.params, 0.002, t_end=30.0, nthread=2)
     assert h[-1] < 6.5 and np.median(h) < 4.5, h
@@ -127,9 +127,10 @@ def test_the_hops_neighbours_all_fall_early_and_the_runs_do_not():
 
 
 def test_the_hop_cycles_grow_too_fast_to_last_30_s():
-    """README: along 3 probe directions (seeds 0-2) the hops' twins grow by 0.83-1.07 per hop, far above
+    """README: along 3 probe directions (seeds 0-2) the twins of the hops found on MuJoCo's contact (hop_bkw_mujoco,
+    hop_fwd) grow by 0.83-1.07 per hop, far above
     the 0.42 per hop (37 e-folds, double precision to order 1, in 88 hops of 0.34 s) that a 30 s hop allows."""
-    for name in ("hop_bkw", "hop_fwd"):
+    for name in ("hop_bkw_mujoco", "hop_fwd"):
         p = load_preset(name)
         tw = stability.twin_growth(BatchSimulator(6, nthread=2), np.repeat(p.params[None], 3, axis=0), p.qpos_si(),
                                    p.qvel_si(), 10.0, seed=np.arange(3))
