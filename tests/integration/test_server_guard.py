@@ -291,3 +291,22 @@ def test_the_fine_step_hop_imported_into_the_tuner_hops_at_half_a_millisecond(tu
     finally:
         app.set_timestep("1 ms")
         app.load_preset_name("walk_fwd_mujoco")
+
+
+def test_hop_bkw_hops_in_the_tuner_on_its_physics_with_the_limits_solved_with_the_contact(tuner):
+    """hop_bkw chosen in the tuner runs on its own physics, joint limits solved with the contact: the page's run
+    is reflexcore's (30 s, hop class), and the summary line names the physics; walk_fwd_mujoco again after."""
+    from reflexcore.simulator import simulate
+
+    server, app = tuner
+    p = load_preset("hop_bkw")
+    try:
+        app.load_preset_name("hop_bkw")
+        wait_for(lambda: app.final and app.rollout is not None and app.state.name == "hop_bkw", 120, "hop_bkw's run")
+        ref = simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics)
+        assert not ref.fell and not app.rollout.fell
+        assert np.allclose(app.rollout.coords[-1], ref.coords[-1], rtol=0, atol=1e-9)
+        assert "hop" in app.full.text, app.full.text
+        assert "implicit limits" in app.summary_markdown()
+    finally:
+        app.load_preset_name("walk_fwd_mujoco")
