@@ -85,8 +85,8 @@ def step_kernel(first, status, kstep, t_sim, effort, times, clock,
     mus: (4, 18) fmax, lopt, lslack, width; net: (4, 31) pathway target, source, kL and kF param index;
     lim_idx: (2, n_limits) qpos and dof address; idx: root body, GRF sensor addresses r/l, the segment
     bodies, then the qpos address of each COORD. Returns the number of simulations still running.
-    modes: (contact code, activation code, limits code: 1 solves the joint limits with the Hunt-Crossley contact). Hunt-Crossley contact (reflexcore.contact.implicit_forces)
-    reads geom_xpos, xanchor, xaxis and MuJoCo's factor of the mass matrix (qLD, qLDiagInv) of each simulation; sphere_geom, chain and
+    modes: (contact code, activation code, limits code: 1 solves the joint limits with the Hunt-Crossley
+    contact). Hunt-Crossley contact (reflexcore.contact.implicit_forces) reads geom_xpos, xanchor, xaxis and MuJoCo's factor of the mass matrix (qLD, qLDiagInv) of each simulation; sphere_geom, chain and
     dof_hinge index the spheres and their dofs, m_csr (3, ...) MuJoCo's M_rowadr, M_rownnz, M_colind
     (padded), ctab the six constants then the radius; cforce (N, 4, 2) receives each sphere's (x, z) force,
     qfrc_contact (N, nv) the contact's generalised force (kept for the next step), qacc MuJoCo's last qacc.

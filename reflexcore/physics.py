@@ -1,10 +1,11 @@
 """Which physics a simulation runs on: foot contact, activation dynamics and the start of the muscles.
 
 The paper's engine (Hyfydy) uses Hunt-Crossley spheres with OpenSim's friction, Hyfydy's activation
-dynamics and SCONE's start (activations from the controller's first output). How the joint-limit springs are
-integrated (`limits`) changes no equation, only the 1 ms step's error (docs/physics.md, "Numerics"). The presets found
-before that physics existed ran on MuJoCo's soft contact, OpenSim's activation dynamics and a relaxed
-start; a preset names the physics it was found on, so each keeps playing on its own.
+dynamics and SCONE's start (activations from the controller's first output). How the joint-limit
+springs are integrated (`limits`) changes no equation, only the 1 ms step's error (docs/physics.md,
+"Numerics"). The presets found before that physics existed ran on MuJoCo's soft contact, OpenSim's
+activation dynamics and a relaxed start; a preset names the physics it was found on, so each keeps
+playing on its own.
 """
 from __future__ import annotations
 

@@ -33,8 +33,8 @@ _Q = [i for i, c in enumerate(COORDS) if c != "pelvis_tx"]
 VELOCITY_SCALE = 0.1  # s: a velocity difference of 1 rad/s weighs as 0.1 rad
 EPS = 1e-4            # rad/s (m/s): size of the twins' initial-velocity perturbation
 # rad/s: preset_twins measures a probe again at the next size where its twins leave the linear regime (pass
-# CAP) before MIN_STRIDES heel strikes: a gait with a near-threshold event (a swing foot that brushes the
-# floor or not) jumps 0.2 apart within three strides at 1e-4 and then stays bounded.
+# CAP) before MIN_STRIDES heel strikes: walk_fwd's twins jump 0.2-0.4 apart within three strides at 1e-4 and
+# then stay bounded, while at 1e-6 they stay in the linear regime (a threshold the larger probe crosses).
 EPS_LADDER = (EPS, 1e-6)
 CAP = 0.2             # section distance where the linear regime ends
 NO_ESTIMATE = 3.0     # slope reported with fewer than MIN_STRIDES comparable touchdowns (unknown: rank as unstable)
