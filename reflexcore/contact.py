@@ -28,6 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .limit import past_limit
+
 # Index of each constant in the MJCF numeric and in the kernel's table.
 K, C, MU_S, MU_D, MU_V, V_T = range(6)
 FIELDS = ("stiffness", "dissipation", "static_friction", "dynamic_friction", "viscous_friction",
@@ -262,20 +264,16 @@ def implicit_forces(geom_xpos, xanchor, xaxis, qvel, qacc, qLD, qLDiagInv, spher
     nr = 2 * na
     if with_limits:
         for lim in range(lim_q.shape[0]):
-            q = qpos[lim_q[lim]]
-            lo, hi, kl, bl = lim_tab[lim, 0], lim_tab[lim, 1], lim_tab[lim, 2], lim_tab[lim, 3]
-            if q > hi:
-                el = -kl * (q - hi)
-            elif q < lo:
-                el = -kl * (q - lo)
-            else:
+            d = past_limit(qpos[lim_q[lim]], lim_tab[lim, 0], lim_tab[lim, 1])
+            if d == 0.0:
                 continue
+            kl, bl = lim_tab[lim, 2], lim_tab[lim, 3]
             dof = lim_v[lim]
             for j in range(nv):
                 JT[j, nr] = 0.0
             JT[dof, nr] = 1.0
             vel[nr] = qvel[dof]
-            rhs[nr] = el
+            rhs[nr] = -kl * d
             E[nr] = -bl - THETA * dt * kl                        # limit damping and stiffness
             nr += 1
     if nr == 0:

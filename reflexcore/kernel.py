@@ -10,6 +10,7 @@ from __future__ import annotations
 from numba import njit
 
 from .contact import implicit_forces
+from .limit import past_limit
 from .muscle import activation_update, fiber_step
 
 # Simulation status codes.
@@ -60,13 +61,9 @@ def limit_torques(qpos, qvel, lim_q, lim_v, lim_tab, qfrc):
     for j in range(lim_q.shape[0]):
         q = qpos[lim_q[j]]
         qd = qvel[lim_v[j]]
-        lo, hi, k, b = lim_tab[j, 0], lim_tab[j, 1], lim_tab[j, 2], lim_tab[j, 3]
-        tau = 0.0
-        if q > hi:
-            tau = -k * (q - hi) - b * qd
-        elif q < lo:
-            tau = -k * (q - lo) - b * qd
-        qfrc[lim_v[j]] += tau
+        d = past_limit(q, lim_tab[j, 0], lim_tab[j, 1])
+        if d != 0.0:
+            qfrc[lim_v[j]] += -lim_tab[j, 2] * d - lim_tab[j, 3] * qd
 
 
 @njit(cache=True, nogil=True)
