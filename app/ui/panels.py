@@ -16,7 +16,7 @@ from reflexcore.pathway import DELAY, MUSCLE_KEYS, PARAMS, SOURCES, TARGETS
 from .playback import TRANSPORT
 from .push import BODIES, DURATION_RANGE, FORCE_MAX
 from .step_check import N_STEPS as STEP_CHECK_STEPS
-from .tuner_state import OBJECTIVE_CHOICES, TIMESTEP_CHOICES, OptimizeForm, param_label
+from .tuner_state import LIMITS_CHOICES, OBJECTIVE_CHOICES, TIMESTEP_CHOICES, OptimizeForm, param_label
 from .validation import (SPEED_RANGE, InputError, check_choice, check_param, check_position, check_speed, check_velocity,
                          position_range, velocity_range)
 
@@ -195,6 +195,11 @@ class Panels:
                                                 hint="1 ms is the default step, at which the rows are measured; a gait of "
                                                      "the physics lasts at the finer steps too (kept when another preset "
                                                      "is loaded)")
+            self.limits_dd = gui.add_dropdown("Joint limits", LIMITS_CHOICES, initial_value=app.limits(),
+                                              hint="how the joint-limit spring-dampers are integrated: explicit (every "
+                                                   "preset before hop_bkw) or implicit, solved with the Hunt-Crossley "
+                                                   "contact (the same equations; no 1 ms chatter of a grounded foot's "
+                                                   "ankle limit). Undoable; exported with the preset")
             self.dirty_md = gui.add_markdown("")
             # asked before a switch would drop unsaved changes
             self.confirm_md = gui.add_markdown("", visible=False)
@@ -214,6 +219,8 @@ class Panels:
                     lambda v: check_choice(v, self.preset_dd.options, "preset"))
         self._guard(self.timestep_dd, app.set_timestep, app.timestep_label,
                     lambda v: check_choice(v, tuple(TIMESTEP_CHOICES), "time step"))
+        self._guard(self.limits_dd, app.set_limits, app.limits,
+                    lambda v: check_choice(v, LIMITS_CHOICES, "physics.limits"))
         self._button(self.confirm_btn, lambda c: self._confirm_preset(True))
         self._button(self.keep_btn, lambda c: self._confirm_preset(False))
         self._button(self.reset_all_btn, lambda c: app.reset_all())
@@ -444,6 +451,7 @@ class Panels:
                 h.value = float(app.velocity(c))
             self._show_preset()
             self.export_name.value = app.name()
+            self.limits_dd.value = app.limits()
             self.time_slider.max = float(app.t_max())
             for k, h in self.obj.items():
                 h.value = self._objective_value(k)

@@ -315,6 +315,16 @@ class TunerApp:
         if self.state.set_timestep(choice):
             self._restart()
 
+    def limits(self) -> str:
+        return self.state.limits
+
+    @_locked
+    def set_limits(self, choice: Any) -> None:
+        """Integrate the joint limits explicitly or with the contact (tuner_state.LIMITS_CHOICES); undoable."""
+        if self.state.set_limits(choice):
+            self.events.emit("settings")
+            self._restart()
+
     @_locked
     def set_objective(self, field_name: str, value: Any) -> None:
         if self.state.set_objective(field_name, value):
@@ -599,7 +609,7 @@ class TunerApp:
         if push is not None:
             res = self.full.push_result if self.full is not None else None
             lines.append(f"**Push:** {push.text()}" + (f" · {recovery_text(push, res)}" if res else " · *simulating…*"))
-        lines.append(f"<small>Physics: {self.state.preset.physics.label} · time step {self.state.timestep_label()}</small>")
+        lines.append(f"<small>Physics: {self.state.physics().label} · time step {self.state.timestep_label()}</small>")
         return "  \n".join(lines)
 
     def metrics_markdown(self, t: float, i: int | None) -> str:

@@ -36,6 +36,9 @@ OBJECTIVE_CHOICES: tuple[str, ...] = (OWN_OBJECTIVE, *TABLE3_LABELS)
 # the time steps the tuner simulates at (s): the default (the rows' step), and two finer ones where a gait of the physics also
 # lasts (docs/results.md, "Time steps"; the fine-step hop of "Hops at the finer time steps" needs 0.5 ms)
 TIMESTEP_CHOICES = {"1 ms": DEFAULT_TIMESTEP, "0.5 ms": DEFAULT_TIMESTEP / 2, "0.25 ms": DEFAULT_TIMESTEP / 4}
+# how the joint limits are integrated (reflexcore.physics.Physics.limits): the same equations; 'implicit' (solved
+# with the Hunt-Crossley contact) is where hop_bkw hops at 1 ms, 'explicit' where every earlier preset was found
+LIMITS_CHOICES: tuple[str, ...] = ("explicit", "implicit")
 
 
 def objective_for_choice(choice: str, own: Objective, t_max: float | None = None) -> Objective:
@@ -105,9 +108,10 @@ class Diff:
     positions: list[str] = field(default_factory=list)
     velocities: list[str] = field(default_factory=list)
     objective: list[str] = field(default_factory=list)
+    physics: list[str] = field(default_factory=list)
 
     def __bool__(self) -> bool:
-        return bool(self.params or self.positions or self.velocities or self.objective)
+        return bool(self.params or self.positions or self.velocities or self.objective or self.physics)
 
     def text(self) -> str:
         parts = []
@@ -118,6 +122,8 @@ class Diff:
                          f"{'s' if len(self.positions) + len(self.velocities) != 1 else ''}")
         if self.objective:
             parts.append(f"objective ({', '.join(self.objective)})")
+        if self.physics:
+            parts.append(f"physics ({', '.join(self.physics)})")
         return ", ".join(parts)
 
 
@@ -128,6 +134,7 @@ class Settings:
     positions: dict
     velocities: dict
     objective: Objective
+    limits: str  # Physics.limits
 
 
 COALESCE_S = 1.0  # s: edits of one field closer than this are one undo step
@@ -155,6 +162,7 @@ class TunerState:
         self.positions = dict(preset.init_positions)
         self.velocities = dict(preset.init_velocities)
         self.objective = preset.objective
+        self.limits = preset.physics.limits  # the one physics field the page edits (LIMITS_CHOICES)
         self.push: Push | None = None
         self.undo_stack: list[Settings] = []
         self.redo_stack: list[Settings] = []
@@ -204,16 +212,17 @@ class TunerState:
             # provenance: what was changed, and a description that no longer claims the source's results
             meta["tuned_from"] = self.preset.name
             meta["changed"] = d.params + [f"initial.{c}" for c in d.positions] + \
-                [f"initial_velocity.{c}" for c in d.velocities] + [f"objective.{k}" for k in d.objective]
+                [f"initial_velocity.{c}" for c in d.velocities] + [f"objective.{k}" for k in d.objective] + \
+                [f"physics.{k}" for k in d.physics]
             if description is None:
                 description = f"{new_name}: tuned in the browser from {self.preset.name} ({d.text()} changed)"
         try:
-            # replace: fields of the preset this page does not edit (e.g. its physics) are kept
+            # replace: fields of the preset this page does not edit (e.g. its contact) are kept
             return dataclasses.replace(
                 self.preset, name=new_name,
                 description=self.preset.description if description is None else description,
                 params=self.params.copy(), init_positions=dict(self.positions),
-                init_velocities=dict(self.velocities), objective=self.objective, meta=meta)
+                init_velocities=dict(self.velocities), objective=self.objective, physics=self.physics(), meta=meta)
         except PresetError as e:
             raise InputError(str(e)) from None
 
@@ -223,7 +232,7 @@ class TunerState:
 
     # -- undo / redo --
     def _settings(self) -> Settings:
-        return Settings(self.params.copy(), dict(self.positions), dict(self.velocities), self.objective)
+        return Settings(self.params.copy(), dict(self.positions), dict(self.velocities), self.objective, self.limits)
 
     def _remember(self, what: str) -> None:
         """Keep the settings before an edit for undo; edits of one field in a row (a slider drag)
@@ -241,6 +250,7 @@ class TunerState:
         self.positions = dict(st.positions)
         self.velocities = dict(st.velocities)
         self.objective = st.objective
+        self.limits = st.limits
         self._last_edit = None
         self.generation += 1
 
@@ -372,6 +382,24 @@ class TunerState:
     def timestep_label(self) -> str:
         return next(k for k, v in TIMESTEP_CHOICES.items() if v == self.timestep)
 
+    def set_limits(self, choice: Any) -> bool:
+        """Integrate the joint limits 'explicit' or 'implicit' (LIMITS_CHOICES; implicit needs the preset's
+        contact to be Hunt-Crossley); True if that changed them. Undoable, and exported with the preset."""
+        lim = check_choice(choice, LIMITS_CHOICES, "physics.limits")
+        if lim == self.limits:
+            return False
+        if lim == "implicit" and self.preset.physics.contact != "hunt_crossley":
+            raise InputError(f"physics.limits = 'implicit' needs the Hunt-Crossley contact; {self.preset.name} runs on "
+                             f"contact = '{self.preset.physics.contact}' (allowed: explicit)")
+        self._remember("physics.limits")
+        self.limits = lim
+        self.generation += 1
+        return True
+
+    def physics(self) -> Physics:
+        """The physics the page simulates: the preset's, with the page's choice of limits."""
+        return dataclasses.replace(self.preset.physics, limits=self.limits)
+
     # -- queries --
     def diff(self) -> Diff:
         p = self.preset
@@ -381,6 +409,7 @@ class TunerState:
             velocities=[c for c in COORDS if self.velocities[c] != p.init_velocities[c]],
             objective=sorted(k for k in set(self.objective.to_dict()) | set(p.objective.to_dict())
                              if self.objective.to_dict().get(k) != p.objective.to_dict().get(k)),
+            physics=["limits"] if self.limits != p.physics.limits else [],
         )
 
     @property
@@ -400,6 +429,7 @@ class TunerState:
         po, so = p.objective.to_dict(), self.objective.to_dict()
         rows += [(f"objective.{k}", fmt_number(po[k]) if k in po else "–", fmt_number(so[k]) if k in so else "–")
                  for k in d.objective]
+        rows += [("physics.limits", p.physics.limits, self.limits) for _ in d.physics]
         return "| changed | preset | now |\n|---|---|---|\n" + "\n".join(f"| {a} | {b} | {c} |" for a, b, c in rows)
 
     def dirty_text(self) -> str:
@@ -414,7 +444,7 @@ class TunerState:
                       ((c, self.positions[c]) for c in COORDS)])
         qd = np.array([v if c in TRANSLATIONAL else math.radians(v) for c, v in
                        ((c, self.velocities[c]) for c in COORDS)])
-        return Snapshot(self.generation, self.params.copy(), q, qd, self.objective, self.push, self.preset.physics,
+        return Snapshot(self.generation, self.params.copy(), q, qd, self.objective, self.push, self.physics(),
                         self.timestep)
 
     def value(self, name: str) -> float:

@@ -310,3 +310,49 @@ def test_hop_bkw_hops_in_the_tuner_on_its_physics_with_the_limits_solved_with_th
         assert "implicit limits" in app.summary_markdown()
     finally:
         app.load_preset_name("walk_fwd_mujoco")
+
+
+def test_the_joint_limits_are_chosen_from_the_page_undoably_and_exported(tuner, client):
+    """The Joint limits dropdown: 'implicit' is refused on walk_fwd_mujoco (MuJoCo's contact) and a value outside
+    the choices anywhere, both changing nothing; on hop_bkw 'explicit' re-simulates on the explicit limits, and the
+    page's run is reflexcore's (a fall, where hop_bkw hops 30 s); the change is a diff from the preset, exported
+    with it, and undone back to the 30 s hop."""
+    import dataclasses
+
+    from reflexcore.preset import loads_preset
+    from reflexcore.simulator import simulate
+
+    server, app = tuner
+    uuid = app.panels.limits_dd._impl.uuid
+    wait_for(lambda: app.final, 60, "the full run")
+    gen0 = app.state.generation
+    notes, notify = [], app.notify
+    app.notify = lambda c, title, text: (notes.append(text), notify(c, title, text))
+    client.send(raw_update(uuid, {"value": "implicit"}))
+    wait_for(lambda: any("needs the Hunt-Crossley contact" in t for t in notes), what="the refusal on MuJoCo's contact")
+    wait_for(lambda: app.panels.limits_dd.value == "explicit", what="the dropdown put back")
+    assert app.state.limits == "explicit" and app.state.generation == gen0 and not app.state.dirty
+    p = load_preset("hop_bkw")
+    try:
+        app.load_preset_name("hop_bkw")
+        wait_for(lambda: app.final and app.rollout is not None and app.state.name == "hop_bkw", 120, "hop_bkw's run")
+        assert app.panels.limits_dd.value == "implicit" and not app.rollout.fell
+        n = len(refusals_of(app, client.id))
+        client.send(raw_update(uuid, {"value": "semi-implicit"}))
+        wait_for(lambda: len(refusals_of(app, client.id)) > n, what="the refusal of an unknown value")
+        assert app.state.limits == "implicit"
+        client.send(raw_update(uuid, {"value": "explicit"}))
+        wait_for(lambda: app.state.limits == "explicit", what="the limits on the server")
+        wait_for(lambda: app.final and app.rollout is not None and app.rollout.fell, 120, "the explicit-limits run")
+        ref = simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=dataclasses.replace(p.physics, limits="explicit"))
+        assert ref.fell and float(app.rollout.t_sim) == pytest.approx(float(ref.t_sim), abs=1e-9)
+        assert "implicit limits" not in app.summary_markdown()
+        assert app.state.diff().physics == ["limits"] and "physics (limits)" in app.state.dirty_text()
+        out = loads_preset(app.state.export_text("hop_bkw_explicit"))
+        assert out.physics.limits == "explicit" and "physics.limits" in out.meta["changed"]
+        app.undo()
+        wait_for(lambda: app.final and app.rollout is not None and not app.rollout.fell, 120, "the undone 30 s hop")
+        assert app.state.limits == "implicit" and app.panels.limits_dd.value == "implicit" and not app.state.dirty
+    finally:
+        app.notify = notify
+        app.load_preset_name("walk_fwd_mujoco")
