@@ -18,7 +18,7 @@ from reflexcore import pathway
 from reflexcore.names import COORDS, TRANSLATIONAL
 from reflexcore.pathway import PARAM_INDEX, PARAM_NAMES, PARAMS, TARGETS, fmt_number
 from reflexcore.objective import TABLE3
-from reflexcore.physics import LEGACY, Physics
+from reflexcore.physics import LEGACY, LIMITS, Physics, PhysicsError
 from reflexcore.preset import Objective, Preset, PresetError, dumps_preset, loads_preset
 from reflexcore.simulator import DEFAULT_TIMESTEP
 
@@ -36,9 +36,9 @@ OBJECTIVE_CHOICES: tuple[str, ...] = (OWN_OBJECTIVE, *TABLE3_LABELS)
 # the time steps the tuner simulates at (s): the default (the rows' step), and two finer ones where a gait of the physics also
 # lasts (docs/results.md, "Time steps"; the fine-step hop of "Hops at the finer time steps" needs 0.5 ms)
 TIMESTEP_CHOICES = {"1 ms": DEFAULT_TIMESTEP, "0.5 ms": DEFAULT_TIMESTEP / 2, "0.25 ms": DEFAULT_TIMESTEP / 4}
-# how the joint limits are integrated (reflexcore.physics.Physics.limits): the same equations; 'implicit' (solved
-# with the Hunt-Crossley contact) is where hop_bkw hops at 1 ms, 'explicit' where every earlier preset was found
-LIMITS_CHOICES: tuple[str, ...] = ("explicit", "implicit")
+# how the joint limits are integrated: every choice reflexcore.physics.Physics.limits knows (the same equations;
+# 'implicit', solved with the Hunt-Crossley contact, is where hop_bkw hops at 1 ms)
+LIMITS_CHOICES: tuple[str, ...] = LIMITS
 
 
 def objective_for_choice(choice: str, own: Objective, t_max: float | None = None) -> Objective:
@@ -388,9 +388,11 @@ class TunerState:
         lim = check_choice(choice, LIMITS_CHOICES, "physics.limits")
         if lim == self.limits:
             return False
-        if lim == "implicit" and self.preset.physics.contact != "hunt_crossley":
-            raise InputError(f"physics.limits = 'implicit' needs the Hunt-Crossley contact; {self.preset.name} runs on "
-                             f"contact = '{self.preset.physics.contact}' (allowed: explicit)")
+        try:  # Physics itself says which contact a choice needs
+            dataclasses.replace(self.preset.physics, limits=lim)
+        except PhysicsError:
+            raise InputError(f"physics.limits = '{lim}' needs the Hunt-Crossley contact; {self.preset.name} runs on "
+                             f"contact = '{self.preset.physics.contact}' (allowed: {self.preset.physics.limits})") from None
         self._remember("physics.limits")
         self.limits = lim
         self.generation += 1
