@@ -473,6 +473,28 @@ def test_a_backward_hop_with_a_basin_at_the_finer_steps_falls_at_the_default_ste
     assert simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics).fell
 
 
+def test_the_longest_forward_hop_rides_an_unstable_cycle():
+    """docs/search-files/hop_fwd_p16101.toml (docs/results.md, 'Hop Fwd on the paper's physics'): the longest forward
+    hop found on the paper's physics with implicit limits, Hop Fwd's objective. Why the row is not met: it hops
+    forward with both feet in phase (its strides before the fall are of the hop class) at the row's speed (>= 1.0 m/s over its strides; measured 1.06) and
+    falls after more than 5 s (measured 7.27 s), while its twins along three probes grow faster per stride than the
+    30 s bound (measured 1.09, 1.15, 1.07 against 0.44) and fall sooner than it does (measured 4.2-4.8 s): its
+    survival is the start's transient fitted to an unstable cycle, which no lengthening of that search can extend."""
+    import dataclasses
+    from reflexcore import stability
+    from reflexcore.gait import classify
+    from reflexcore.physics import PAPER
+    p = load_preset(ROOT / "docs" / "search-files" / "hop_fwd_p16101.toml")
+    assert p.physics == dataclasses.replace(PAPER, limits="implicit") and p.objective == TABLE3["hop_fwd"]
+    r = simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics)
+    s = summarize(r, p.objective)
+    strides = classify(False, s["n_strides"], s["velocity"], s["phase_lr"], s["double_support"], s["flight"])
+    assert s["fell"] and 5.0 < r.t_sim < 30.0 and strides == "hop" and s["velocity"] >= 1.0, s
+    tw = stability.preset_twins(p, 30.0, probes=3)
+    assert np.all(tw.growth > stability.growth_bound(30.0, s["stride_duration"])), tw.growth
+    assert np.all(tw.survival < r.t_sim), tw.survival
+
+
 def test_hop_bkw_hops_backwards_at_three_steps_with_its_limits_solved_with_the_contact():
     """hop_bkw (README, 'Gait presets'): the fine-step hop searched again at 1 ms on the paper's whole physics with the
     joint limits solved with the contact (Physics.limits = 'implicit'), then climbed for survival. It hops backwards
