@@ -473,18 +473,21 @@ def test_a_backward_hop_with_a_basin_at_the_finer_steps_falls_at_the_default_ste
     assert simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics).fell
 
 
-def test_the_longest_forward_hop_rides_an_unstable_cycle():
-    """docs/search-files/hop_fwd_p16101.toml (docs/results.md, 'Hop Fwd on the paper's physics'): the longest forward
-    hop found on the paper's physics with implicit limits, Hop Fwd's objective. Why the row is not met: it hops
-    forward with both feet in phase (its strides before the fall are of the hop class) at the row's speed (>= 1.0 m/s over its strides; measured 1.06) and
-    falls after more than 5 s (measured 7.27 s), while its twins along three probes grow faster per stride than the
-    30 s bound (measured 1.09, 1.15, 1.07 against 0.44) and fall sooner than it does (measured 4.2-4.8 s): its
-    survival is the start's transient fitted to an unstable cycle, which no lengthening of that search can extend."""
+@pytest.mark.parametrize("name", ["hop_fwd_s18202", "hop_fwd_p16101"])
+def test_the_hop_fwd_leads_ride_unstable_cycles(name):
+    """docs/search-files/hop_fwd_s18202.toml and hop_fwd_p16101.toml (docs/results.md, 'Hop Fwd on the paper's
+    physics'): the longest forward hops found on the paper's physics with implicit limits, Hop Fwd's objective, from a
+    standing and from the apex start. Why the row is not met: each hops forward with both feet in phase (its strides
+    before the fall are of the hop class) at the row's speed (>= 1.0 m/s over its strides; measured 1.32 and 1.06)
+    and falls after more than 5 s (measured 8.12 and 7.27 s), while its twins along three probes grow faster per
+    stride than the 30 s bound (measured 0.88, 0.73, 0.64 against 0.47; 1.09, 1.15, 1.07 against 0.44) and fall
+    sooner than it does (measured 4.9-5.3 and 4.2-4.8 s): its survival is the start's transient fitted to an unstable
+    cycle, not a limit cycle."""
     import dataclasses
     from reflexcore import stability
     from reflexcore.gait import classify
     from reflexcore.physics import PAPER
-    p = load_preset(ROOT / "docs" / "search-files" / "hop_fwd_p16101.toml")
+    p = load_preset(ROOT / "docs" / "search-files" / f"{name}.toml")
     assert p.physics == dataclasses.replace(PAPER, limits="implicit") and p.objective == TABLE3["hop_fwd"]
     r = simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics)
     s = summarize(r, p.objective)
