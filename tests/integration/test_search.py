@@ -29,7 +29,7 @@ def walk():
 
 @pytest.fixture(scope="module")
 def hop():
-    return load_preset("hop_fwd")
+    return load_preset("hop_fwd_mujoco")
 
 
 def test_stability_score_counts_the_time_after_a_fall_as_unstable(hop):
@@ -115,7 +115,7 @@ def test_plan_rejects_options_it_would_ignore(plan, says):
     """A negative weight or noise, a number that is not finite or out of its range, or an option whose
     companion is off, is refused naming the field, not run as a silently unshaped (or crashing) search."""
     with pytest.raises(ValueError, match=re.escape(says)):
-        SearchPlan(**plan).validate(load_preset("hop_fwd"))
+        SearchPlan(**plan).validate(load_preset("hop_fwd_mujoco"))
 
 
 @pytest.mark.parametrize("plan, says", [
@@ -141,7 +141,7 @@ def test_plan_refuses_a_late_speed_it_could_not_use(plan, says):
 def test_command_line_names_the_options(args, says, tmp_path):
     """tools/staged_search.py turns a plan's field names into its options in a one-line usage error, exit 2,
     and writes nothing."""
-    r = subprocess.run([sys.executable, str(ROOT / "tools" / "staged_search.py"), "hop_fwd", str(tmp_path / "out.toml"),
+    r = subprocess.run([sys.executable, str(ROOT / "tools" / "staged_search.py"), "hop_fwd_mujoco", str(tmp_path / "out.toml"),
                         *args], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert r.returncode == 2 and says in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not any(tmp_path.iterdir())
@@ -181,7 +181,7 @@ def test_finer_step_survival_only_lets_the_half_step_count_only_where_it_falls(w
 
 
 def test_the_criterion_at_both_steps_fails_where_one_step_falls(hop):
-    """good_enough_at(search_steps(dt, True)): with t_max between hop_fwd's fall times at 1 and 0.5 ms
+    """good_enough_at(search_steps(dt, True)): with t_max between hop_fwd_mujoco's fall times at 1 and 0.5 ms
     (6.2 and 2.8 s), one step passes and the other does not, so the criterion fails and reports
     the failing run."""
     falls = {dt: float(evaluate.evaluate_batch(hop.params[None], dataclasses.replace(
@@ -473,25 +473,25 @@ def test_robust_state_noise_starts_each_variant_from_perturbed_velocities(walk):
 
 
 def test_staged_search_passes_a_stage_at_its_first_new_best_and_records_its_speed_weight(tmp_path):
-    """End to end on hop_fwd: its lengthening stage (--early-v-tgt, so sv = 0) is passed by generation 1's
+    """End to end on hop_fwd_mujoco: its lengthening stage (--early-v-tgt, so sv = 0) is passed by generation 1's
     best (the criterion is tested on every new best, not every 5th generation), its record says the
     speed weight it used (2, not 1), and the written preset keeps the paper's Hop Fwd objective, names
-    the MuJoCo build and keeps hop_fwd's own search as search_1."""
+    the MuJoCo build and keeps hop_fwd_mujoco's own search as search_1."""
     import json
     out = tmp_path / "hop.toml"
     plan = SearchPlan(stages=[0.4], popsize=4, workers=1, sigma=0.001, early_v_tgt=1.2, speed_weight=2.0,
                       speed_fraction=0.1, final_generations=1, hours=0.1)
-    rc = search.run_search(load_preset("hop_fwd"), out, plan, work=tmp_path / "work", log=QUIET)
+    rc = search.run_search(load_preset("hop_fwd_mujoco"), out, plan, work=tmp_path / "work", log=QUIET)
     assert rc == 0
     lengthen, final = json.loads((tmp_path / "work" / "stages.json").read_text())
     assert (lengthen["stop"], lengthen["generations"], lengthen["speed_weight"]) == ("criterion", 1, 2.0)
     assert lengthen["t_sim"] >= 0.4 - 1e-6 and lengthen["velocity"] >= 0.12
     assert final["effort"] and final["speed_weight"] == 1.0
     shipped = load_preset(out)
-    assert shipped.objective == load_preset("hop_fwd").objective
+    assert shipped.objective == load_preset("hop_fwd_mujoco").objective
     assert [s["stage"] for s in shipped.meta["search"]["stages"]] == [0, 1]
     assert shipped.meta["search"]["mujoco"] == mujoco.__version__  # the build that made the trajectories
-    assert shipped.meta["search_1"] == load_preset("hop_fwd").meta["search"]  # the start's own search is kept
+    assert shipped.meta["search_1"] == load_preset("hop_fwd_mujoco").meta["search"]  # the start's own search is kept
 
 
 def test_staged_search_provenance_counts_the_attempts_it_restarted(tmp_path):
@@ -501,7 +501,7 @@ def test_staged_search_provenance_counts_the_attempts_it_restarted(tmp_path):
     out = tmp_path / "hop.toml"
     plan = SearchPlan(stages=[0.2], popsize=4, workers=1, sigma=0.001, stage_generations=1, speed_fraction=100.0,
                       hours=0.002)
-    rc = search.run_search(load_preset("hop_fwd"), out, plan, work=tmp_path / "work", log=QUIET)
+    rc = search.run_search(load_preset("hop_fwd_mujoco"), out, plan, work=tmp_path / "work", log=QUIET)
     assert rc == 0
     m = load_preset(out).meta["search"]
     (kept,) = m["stages"]
@@ -518,7 +518,7 @@ def test_staged_search_at_both_steps_records_them_and_passes_at_each(tmp_path):
     out = tmp_path / "hop.toml"
     plan = SearchPlan(stages=[0.4], popsize=4, workers=1, sigma=0.001, early_v_tgt=1.2, speed_fraction=0.1,
                       final_generations=1, hours=0.1, both_steps=True)
-    assert search.run_search(load_preset("hop_fwd"), out, plan, work=tmp_path / "work", log=QUIET) == 0
+    assert search.run_search(load_preset("hop_fwd_mujoco"), out, plan, work=tmp_path / "work", log=QUIET) == 0
     lengthen, final = json.loads((tmp_path / "work" / "stages.json").read_text())
     assert lengthen["stop"] == "criterion"
     shipped = load_preset(out)
@@ -536,7 +536,7 @@ def test_keep_at_limit_ends_a_stage_at_its_generation_limit_instead_of_restartin
     out = tmp_path / "hop.toml"
     plan = SearchPlan(stages=[0.2], popsize=4, workers=1, sigma=0.001, min_sigma=0.0001, stage_generations=2,
                       speed_fraction=100.0, keep_at_limit=True, final_generations=1, hours=0.1)
-    rc = search.run_search(load_preset("hop_fwd"), out, plan, work=tmp_path / "work", log=QUIET)
+    rc = search.run_search(load_preset("hop_fwd_mujoco"), out, plan, work=tmp_path / "work", log=QUIET)
     assert rc == 0
     lengthen, final = json.loads((tmp_path / "work" / "stages.json").read_text())
     assert (lengthen["attempt"], lengthen["stop"], lengthen["generations"]) == (0, "generations", 2)

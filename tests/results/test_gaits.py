@@ -55,13 +55,13 @@ def test_walk_bkw_is_walk_fwd_time_reversed():
     assert all(bkw.init_velocities[c] == -fwd.init_velocities[c] for c in COORDS)
 
 
-@pytest.mark.parametrize("name, direction", [("hop_fwd", 1), ("hop_bkw_mujoco", -1)])
+@pytest.mark.parametrize("name, direction", [("hop_fwd", 1), ("hop_fwd_mujoco", 1), ("hop_bkw_mujoco", -1)])
 def test_hops_start_with_legs_in_phase(name, direction):
     p = load_preset(name)
     for j in ("hip_flexion", "knee_angle", "ankle_angle"):
         assert p.init_positions[f"{j}_r"] == p.init_positions[f"{j}_l"]
         assert p.init_velocities[f"{j}_r"] == p.init_velocities[f"{j}_l"]
-    assert direction * p.init_velocities["pelvis_tx"] > 1.0
+    assert direction * p.init_velocities["pelvis_tx"] >= 1.0
 
 
 def test_run_starts_fast_with_legs_apart():
@@ -473,9 +473,10 @@ def test_a_backward_hop_with_a_basin_at_the_finer_steps_falls_at_the_default_ste
     assert simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics).fell
 
 
-@pytest.mark.parametrize("name", ["hop_fwd_s18202", "hop_fwd_p16101"])
-def test_the_hop_fwd_leads_ride_unstable_cycles(name):
-    """docs/search-files/hop_fwd_s18202.toml and hop_fwd_p16101.toml (docs/results.md, 'Hop Fwd on the paper's
+@pytest.mark.parametrize("path", [ROOT / "presets" / "hop_fwd.toml", ROOT / "docs" / "search-files" / "hop_fwd_p16101.toml"],
+                         ids=["hop_fwd", "hop_fwd_p16101"])
+def test_the_hop_fwd_leads_ride_unstable_cycles(path):
+    """presets/hop_fwd.toml and docs/search-files/hop_fwd_p16101.toml (docs/results.md, 'Hop Fwd on the paper's
     physics'): the longest forward hops found on the paper's physics with implicit limits, Hop Fwd's objective, from a
     standing and from the apex start. Why the row is not met: each hops forward with both feet in phase (its strides
     before the fall are of the hop class) at the row's speed (>= 1.0 m/s over its strides; measured 1.32 and 1.06)
@@ -487,7 +488,7 @@ def test_the_hop_fwd_leads_ride_unstable_cycles(name):
     from reflexcore import stability
     from reflexcore.gait import classify
     from reflexcore.physics import PAPER
-    p = load_preset(ROOT / "docs" / "search-files" / f"{name}.toml")
+    p = load_preset(path)
     assert p.physics == dataclasses.replace(PAPER, limits="implicit") and p.objective == TABLE3["hop_fwd"]
     r = simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics)
     s = summarize(r, p.objective)

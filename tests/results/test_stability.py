@@ -14,11 +14,11 @@ from reflexcore.simulator import BatchSimulator
 
 @pytest.fixture(scope="module")
 def hop():
-    return load_preset("hop_fwd")
+    return load_preset("hop_fwd_mujoco")
 
 
 def test_hop_fwd_is_orbitally_unstable_and_its_twins_fall_when_the_growth_says(hop):
-    """The shipped hop_fwd (it falls at 2.8-4.3 s under 0.001 parameter noise, README) grows a perturbation
+    """The shipped hop_fwd_mujoco (it falls at 2.8-4.3 s under 0.001 parameter noise, README) grows a perturbation
     by e^~1 per hop. The estimate is the orbit's, not the probe's: perturbations of 1e-4, 1e-5 and 1e-6
     (two directions each) agree within 0.1. And it predicts the falls: a perturbation 100x smaller
     must grow ln(100) longer, so the twins fall later by ln(100) / (growth / hop period)."""
@@ -59,7 +59,7 @@ def test_each_candidate_has_its_own_probe_and_a_per_row_seed_is_its_single_run(h
 def test_perturbed_start_adds_si_velocities_and_start_basin_is_deterministic():
     """perturbed_start adds m/s to pelvis_tx/ty and rad/s (stored as deg/s) to the angles; with zero
     noise start_basin repeats the nominal fall time, and the same seed gives the same starts."""
-    hop = load_preset("hop_fwd")
+    hop = load_preset("hop_fwd_mujoco")
     dv = np.linspace(-0.2, 0.2, len(COORDS))
     np.testing.assert_allclose(stability.perturbed_start(hop, dv).qvel_si(), hop.qvel_si() + dv, atol=1e-12)
     nominal = stability.start_basin(hop, hop.params, 0.0, n=2, t_end=3.0)
@@ -70,9 +70,9 @@ def test_perturbed_start_adds_si_velocities_and_start_basin_is_deterministic():
 
 def test_the_shipped_walker_settles_from_perturbed_starts_and_the_hop_does_not():
     """README: from initial velocities perturbed by 0.01 (m/s, rad/s), walk_fwd_mujoco walks on for 5 s from most
-    starts, hop_fwd (6.23 s from its exact start) falls from every one within 3.5 s: its survival
+    starts, hop_fwd_mujoco (6.23 s from its exact start) falls from every one within 3.5 s: its survival
     is tied to one trajectory."""
-    walk, hop = load_preset("walk_fwd_mujoco"), load_preset("hop_fwd")
+    walk, hop = load_preset("walk_fwd_mujoco"), load_preset("hop_fwd_mujoco")
     w = stability.start_basin(walk, walk.params, 0.01, n=6, t_end=5.0)
     h = stability.start_basin(hop, hop.params, 0.01, n=6, t_end=5.0)
     assert np.sum(w >= 5.0) >= 4, w
@@ -128,9 +128,9 @@ def test_the_hops_neighbours_all_fall_early_and_the_runs_do_not():
 
 def test_the_hop_cycles_grow_too_fast_to_last_30_s():
     """README: along 3 probe directions (seeds 0-2) the twins of the hops found on MuJoCo's contact (hop_bkw_mujoco,
-    hop_fwd) grow by 0.83-1.07 per hop, far above
+    hop_fwd_mujoco) grow by 0.83-1.07 per hop, far above
     the 0.42 per hop (37 e-folds, double precision to order 1, in 88 hops of 0.34 s) that a 30 s hop allows."""
-    for name in ("hop_bkw_mujoco", "hop_fwd"):
+    for name in ("hop_bkw_mujoco", "hop_fwd_mujoco"):
         p = load_preset(name)
         tw = stability.twin_growth(BatchSimulator(6, nthread=2), np.repeat(p.params[None], 3, axis=0), p.qpos_si(),
                                    p.qvel_si(), 10.0, seed=np.arange(3))
@@ -140,18 +140,18 @@ def test_the_hop_cycles_grow_too_fast_to_last_30_s():
 
 def test_the_report_tells_a_settled_run_from_an_unstable_hop(tmp_path):
     """`reflexgait report` (its Stability table and report.json, docs/results.md): run_robust's twins all
-    last 30 s with every growth below its strides' 30 s bound (0.70), so it settles; hop_fwd's growth
+    last 30 s with every growth below its strides' 30 s bound (0.70), so it settles; hop_fwd_mujoco's growth
     along each probe is above its bound (0.44), its twins fall before the preset itself does (6.23 s),
     and it does not. Its time-step sweep (--step-sweep 3: 1, 0.75, 0.5 ms) repeats each row's own run at 1 ms,
-    and hop_fwd falls at every step."""
+    and hop_fwd_mujoco falls at every step."""
     import json
     import subprocess
     import sys
-    r = subprocess.run([sys.executable, "-m", "app", "report", "run_robust", "hop_fwd", "--out", str(tmp_path),
+    r = subprocess.run([sys.executable, "-m", "app", "report", "run_robust", "hop_fwd_mujoco", "--out", str(tmp_path),
                         "--step-sweep", "3"], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     rows = json.loads((tmp_path / "report.json").read_text())
-    run, hop = rows["run_robust"], rows["hop_fwd"]
+    run, hop = rows["run_robust"], rows["hop_fwd_mujoco"]
     assert run["twins_settle"] and max(run["growth_per_stride"]) < run["growth_bound"], run
     assert min(hop["growth_per_stride"]) > hop["growth_bound"] and max(hop["twins_fall_at"]) < hop["t_sim"], hop
     assert not hop["twins_settle"]
@@ -161,7 +161,7 @@ def test_the_report_tells_a_settled_run_from_an_unstable_hop(tmp_path):
         assert [s["timestep"] for s in sweep] == [0.001, 0.00075, 0.0005]
         assert (sweep[0]["t_sim"], sweep[0]["velocity"], sweep[0]["fell"]) == (row["t_sim"], row["velocity"], row["fell"])
     assert all(s["fell"] and s["t_sim"] < 10 for s in hop["step_sweep"]), hop["step_sweep"]
-    assert "| hop_fwd | 0 of 3 |" in r.stdout and (tmp_path / "step_sweep.png").stat().st_size > 10_000
+    assert "| hop_fwd_mujoco | 0 of 3 |" in r.stdout and (tmp_path / "step_sweep.png").stat().st_size > 10_000
 
 
 def test_a_probe_that_leaves_the_linear_regime_at_once_is_measured_again_smaller():
