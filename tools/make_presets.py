@@ -4,8 +4,9 @@
 - walk_bkw: the same pose with every velocity reversed: a forward stride played backwards is a
   backward stride (time reversal), so the start already moves the way the gait should.
 - hop_fwd / hop_bkw: both legs in the same pose (in phase) at the apex of a flight phase (see
-  hop()), horizontal velocity +-1.2 m/s (hop_bkw_mujoco keeps this start; the shipped hop_bkw, found later from a
-  backward walker, starts from walk_bkw's).
+  hop()), horizontal velocity +-1.2 m/s (hop_fwd_mujoco and hop_bkw_mujoco keep this start; the shipped hop_bkw, found
+  later from a backward walker, starts from walk_bkw's, and the shipped hop_fwd from a standing start, both feet on
+  the ground, recorded in its meta.search).
 - run: a mid-stance running pose (stance leg slightly flexed, swing leg knee flexed ~90 deg),
   trunk forward, 3.0 m/s.
 All start from the same initial mean of the 71 parameters (presets/initial_mean.toml, the paper's
