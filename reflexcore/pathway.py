@@ -151,6 +151,22 @@ def short_repr(v, n: int = 60) -> str:
     return r if len(r) <= n else r[:n - 3] + "..."
 
 
+def short_list(items, limit: int = 240) -> str:
+    """'a, b, c' of `items`, cut after the last one that fits in `limit` characters with ', ... and K more', so a
+    message listing the allowed names stays one short line however many there are."""
+    items = [str(i) for i in items]
+    full = ", ".join(items)
+    if len(full) <= limit:
+        return full
+    shown: list[str] = []
+    for i, item in enumerate(items):
+        tail = f", ... and {len(items) - i} more"
+        if len(", ".join(shown + [item])) + len(f", ... and {len(items) - i - 1} more") > limit:
+            return ", ".join(shown) + tail if shown else f"{len(items)} names"
+        shown.append(item)
+    return full
+
+
 def suggest(name: str, candidates, n: int = 3) -> str:
     """' (did you mean a, b?)' for close matches of `name` in `candidates`, or ''."""
     if len(name) > 200:  # no parameter or field name is that long

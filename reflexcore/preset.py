@@ -30,7 +30,7 @@ import tomli_w
 
 from . import pathway
 from .names import COORDS, TRANSLATIONAL
-from .pathway import PARAM_NAMES, fmt_number, short_repr, suggest
+from .pathway import PARAM_NAMES, fmt_number, short_list, short_repr, suggest
 from .physics import LEGACY, Physics, PhysicsError, physics_from_table
 from .atomic import atomic_write
 from .paths import presets_dir
@@ -468,7 +468,7 @@ def resolve_preset(name_or_path: str | os.PathLike) -> tuple[Path, str]:
     if path is None or not path.exists():
         avail = list_presets()
         raise PresetError(f"unknown preset {short_repr(name)}{suggest(name, avail)}; available: "
-                          + (", ".join(avail) if avail else "(none)"))
+                          + (short_list(avail) if avail else "(none)"))
     return path, path.name
 
 

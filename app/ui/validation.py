@@ -9,7 +9,7 @@ import numpy as np
 
 from reflexcore import pathway
 from reflexcore.names import COORDS, TRANSLATIONAL
-from reflexcore.pathway import PARAM_INDEX, fmt_number
+from reflexcore.pathway import PARAM_INDEX, fmt_number, short_list
 from reflexcore.preset import ANGULAR_VELOCITY_MAX, LINEAR_VELOCITY_MAX, POSITION_RANGE
 
 SPEED_RANGE = (0.1, 4.0)  # playback speed (x real time)
@@ -89,7 +89,7 @@ def check_choice(value: Any, choices: Iterable[str], what: str) -> str:
     """value if it is one of `choices` (strings), else InputError listing them."""
     choices = list(choices)
     if not isinstance(value, str) or value not in choices:
-        raise InputError(f"{what} = {short_repr(value)} is not one of: {', '.join(choices)}")
+        raise InputError(f"{what} = {short_repr(value)} is not one of: {short_list(choices)}")
     return value
 
 

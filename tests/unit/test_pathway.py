@@ -158,3 +158,17 @@ def test_excitation_reference_hand_case():
     # batched inputs broadcast
     ub = pw.excitation_reference(p, np.stack([L, L]), np.stack([F, F]))
     assert ub.shape == (2, len(MUSCLE_BASES)) and np.allclose(ub, want)
+
+
+@pytest.mark.parametrize("n", [3, 23, 40, 500])
+def test_short_list_keeps_a_message_of_names_on_one_short_line(n):
+    """pathway.short_list: the names that fit in the limit, then how many were left out; a short list whole."""
+    names = [f"preset_name_{i:03d}" for i in range(n)]
+    text = pw.short_list(names, limit=240)
+    assert len(text) <= 240 and "\n" not in text
+    if len(", ".join(names)) <= 240:
+        assert text == ", ".join(names)
+    else:
+        shown, more = text.split(", ... and ")
+        left = int(more.split()[0])
+        assert shown.split(", ") == names[:n - left] and left >= 1
