@@ -152,19 +152,14 @@ def short_repr(v, n: int = 60) -> str:
 
 
 def short_list(items, limit: int = 240) -> str:
-    """'a, b, c' of `items`, cut after the last one that fits in `limit` characters with ', ... and K more', so a
-    message listing the allowed names stays one short line however many there are."""
+    """'a, b, c' of `items`, or as many as fit in `limit` characters then ', ... and K more', so a message
+    listing the allowed names stays one short line however many there are."""
     items = [str(i) for i in items]
-    full = ", ".join(items)
-    if len(full) <= limit:
-        return full
-    shown: list[str] = []
-    for i, item in enumerate(items):
-        tail = f", ... and {len(items) - i} more"
-        if len(", ".join(shown + [item])) + len(f", ... and {len(items) - i - 1} more") > limit:
-            return ", ".join(shown) + tail if shown else f"{len(items)} names"
-        shown.append(item)
-    return full
+    for k in range(len(items), 0, -1):
+        text = ", ".join(items[:k]) + (f", ... and {len(items) - k} more" if k < len(items) else "")
+        if len(text) <= limit:
+            return text
+    return f"{len(items)} names"
 
 
 def suggest(name: str, candidates, n: int = 3) -> str:

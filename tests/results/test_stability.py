@@ -17,7 +17,7 @@ def hop():
     return load_preset("hop_fwd_mujoco")
 
 
-def test_hop_fwd_is_orbitally_unstable_and_its_twins_fall_when_the_growth_says(hop):
+def test_hop_fwd_mujoco_is_orbitally_unstable_and_its_twins_fall_when_the_growth_says(hop):
     """The shipped hop_fwd_mujoco (it falls at 2.8-4.3 s under 0.001 parameter noise, README) grows a perturbation
     by e^~1 per hop. The estimate is the orbit's, not the probe's: perturbations of 1e-4, 1e-5 and 1e-6
     (two directions each) agree within 0.1. And it predicts the falls: a perturbation 100x smaller
