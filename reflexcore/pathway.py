@@ -146,8 +146,13 @@ def fmt_number(v: float) -> str:
 
 
 def short_repr(v, n: int = 60) -> str:
-    """repr(v) cut to n characters, so a message quoting a file's value stays one short line."""
-    r = repr(v)
+    """repr(v) on one line cut to n characters, so a message quoting a file's or a browser's value stays one
+    short line (whitespace folded; an object whose repr fails shows its type)."""
+    try:
+        r = repr(v)
+    except Exception:  # noqa: BLE001 - a value whose repr fails still gets a message
+        r = f"<{type(v).__name__}>"
+    r = " ".join(r.split())
     return r if len(r) <= n else r[:n - 3] + "..."
 
 

@@ -20,7 +20,9 @@ from typing import Any, Callable
 import viser
 from viser import _messages
 
-from .validation import InputError, check_choice, check_click, check_int, check_number, short_repr
+from reflexcore.pathway import short_repr
+
+from .validation import InputError, check_choice, check_click, check_int, check_number
 
 MAX_TEXT = 200               # characters of a text field
 MAX_UPLOAD_BYTES = 1_000_000  # an uploaded file (preset) larger than this is refused unread

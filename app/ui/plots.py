@@ -10,10 +10,10 @@ import viser
 import viser.uplot as up
 
 from reflexcore.names import COORDS, MUSCLE_BASES, MUSCLES
-from reflexcore.pathway import KEY_OF_BASE
+from reflexcore.pathway import KEY_OF_BASE, short_repr
 
 from . import channels
-from .validation import InputError, check_choice, check_number, short_repr
+from .validation import InputError, check_choice, check_number
 
 WINDOW_S = 4.0    # s of history shown by default (about three strides of walking)
 WINDOW_RANGE = (0.5, 60.0)  # s

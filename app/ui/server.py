@@ -24,6 +24,7 @@ from typing import Any, Callable
 import numpy as np
 import viser
 
+from reflexcore.pathway import short_repr
 from reflexcore.preset import Preset, PresetError, load_preset
 
 from . import DEFAULT_PRESET
@@ -40,7 +41,7 @@ from .run_summary import RunSummary
 from .scene import GaitScene
 from .sim import RECORD_DT, SimRunner, SimUpdate
 from .tuner_state import OptimizeForm, TunerState
-from .validation import InputError, check_choice, check_number, short_repr
+from .validation import InputError, check_choice, check_number
 from .warmup import KernelWarmup
 
 FPS = 40  # render loop rate (frames sent per second while playing)

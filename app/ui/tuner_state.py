@@ -16,7 +16,7 @@ import numpy as np
 
 from reflexcore import pathway
 from reflexcore.names import COORDS, TRANSLATIONAL
-from reflexcore.pathway import PARAM_INDEX, PARAM_NAMES, PARAMS, TARGETS, fmt_number
+from reflexcore.pathway import PARAM_INDEX, PARAM_NAMES, PARAMS, TARGETS, fmt_number, short_repr
 from reflexcore.objective import TABLE3
 from reflexcore.physics import LEGACY, LIMITS, Physics, PhysicsError
 from reflexcore.preset import Objective, Preset, PresetError, dumps_preset, loads_preset
@@ -24,7 +24,7 @@ from reflexcore.simulator import DEFAULT_TIMESTEP
 
 from .push import Push
 from .validation import (MAX_PRESET_BYTES, InputError, check_choice, check_int, check_number, check_param,
-                         check_position, check_velocity, short_repr)
+                         check_position, check_velocity)
 
 # --- objectives of the paper's Table 3 ------------------------------------------------------------
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from reflexcore import pathway
 from reflexcore.names import COORDS, TRANSLATIONAL
-from reflexcore.pathway import PARAM_INDEX, fmt_number, short_list
+from reflexcore.pathway import PARAM_INDEX, fmt_number, short_list, short_repr
 from reflexcore.preset import ANGULAR_VELOCITY_MAX, LINEAR_VELOCITY_MAX, POSITION_RANGE
 
 SPEED_RANGE = (0.1, 4.0)  # playback speed (x real time)
@@ -18,16 +18,6 @@ MAX_PRESET_BYTES = 1_000_000  # an uploaded preset larger than this is refused u
 
 class InputError(ValueError):
     """A value from the browser was refused; str(e) says why (shown as a notification)."""
-
-
-def short_repr(v: Any, limit: int = 60) -> str:
-    """repr of a refused value on one short line (a message must stay one line)."""
-    try:
-        r = repr(v)
-    except Exception:  # noqa: BLE001 - an object whose repr fails
-        r = f"<{type(v).__name__}>"
-    r = " ".join(r.split())
-    return r if len(r) <= limit else r[:limit - 3] + "..."
 
 
 # --- validation of single values ----------------------------------------------------------------

@@ -172,3 +172,19 @@ def test_short_list_keeps_a_message_of_names_on_one_short_line(n):
         shown, more = text.split(", ... and ")
         left = int(more.split()[0])
         assert shown.split(", ") == names[:n - left] and left >= 1
+
+
+def test_short_repr_quotes_any_value_on_one_short_line():
+    """pathway.short_repr: a multi-line value folds to one line, a long one is cut to n characters, and a value
+    whose repr raises still yields a message (its type), so no refusal becomes a traceback."""
+    class BadRepr:
+        def __repr__(self):
+            raise RuntimeError("no repr")
+
+    assert pw.short_repr("a\nb\t c") == "'a\\nb\\t c'"
+    assert pw.short_repr(["x\n"] * 3) == "['x\\n', 'x\\n', 'x\\n']"
+    folded = pw.short_repr(type("M", (), {"__repr__": lambda s: "line one\n  line two"})())
+    assert folded == "line one line two"
+    long = pw.short_repr("y" * 500, 40)
+    assert len(long) == 40 and long.endswith("...")
+    assert pw.short_repr(BadRepr()) == "<BadRepr>"
