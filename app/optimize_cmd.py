@@ -16,7 +16,7 @@ from reflexcore.preset import PresetError, load_preset, resolve_preset, save_pre
 from reflexcore.simulator import DEFAULT_TIMESTEP
 
 from .outputs import OutputError, check_output
-from .physics_args import add_physics_options, physics_of
+from .physics_args import add_physics_options, physics_of, search_physics_note
 from .provenance import command_line, result_preset
 
 PROG = "reflexgait optimize"
@@ -112,6 +112,7 @@ def run(args) -> int:
     """Run `reflexgait optimize`; 0 on success, 2 on bad input, 130 on Ctrl-C."""
     try:
         preset = load_preset(args.preset)
+        found = preset.physics
         preset = dataclasses.replace(preset, physics=physics_of(args, PAPER))  # a new search: the paper's physics
         source_file = resolve_preset(args.preset)[0]
     except PresetError as e:
@@ -158,6 +159,9 @@ def run(args) -> int:
     except OutputError as e:
         return _err(e)
 
+    note = search_physics_note(found, preset.physics)
+    if note:
+        print(note, file=sys.stderr)
     command = command_line(args.preset, settings, seeds=seeds, out=args.out, checkpoint=args.checkpoint,
                            log=args.log, physics=preset.physics)
     from tqdm import tqdm

@@ -42,3 +42,15 @@ def physics_of(args, base: Physics) -> Physics:
         return dataclasses.replace(base, **given)
     except PhysicsError as e:  # a combination the fields refuse, e.g. --limits implicit --contact mujoco
         raise PresetError(str(e)) from None
+
+
+def search_physics_note(found: Physics, used: Physics) -> str | None:
+    """One line for stderr where a new search runs on other physics than its start preset was found on (a new
+    search defaults to the paper's): which fields differ and the options that keep the preset's. None if same."""
+    if found == used:
+        return None
+    keys = [k for k in (*FIELDS, MIX) if getattr(found, k) != getattr(used, k)]
+    diff = ", ".join(f"{k} {getattr(used, k)!s} (the preset's: {getattr(found, k)!s})" for k in keys)
+    keep = " ".join(f"--{k.replace('_', '-')} {getattr(found, k):g}" if k == MIX else f"--{k} {getattr(found, k)}"
+                    for k in keys)
+    return f"note: the search runs on {used.label}, not on the physics the preset was found on: {diff}; give {keep} to search on the preset's"

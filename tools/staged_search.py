@@ -12,7 +12,7 @@ import shlex
 import sys
 
 from app.cli import Parser
-from app.physics_args import add_physics_options, physics_of
+from app.physics_args import add_physics_options, physics_of, search_physics_note
 from reflexcore.gait import CLASSES
 from reflexcore.physics import KEYS as PHYSICS_KEYS
 from reflexcore.physics import PAPER
@@ -123,7 +123,8 @@ def main(argv=None) -> int:
     add_physics_options(ap, "default: the paper's, hunt_crossley / hyfydy / controller, whatever the preset's")
     a = ap.parse_args(argv)
     try:
-        start = dataclasses.replace(load_preset(a.preset), physics=physics_of(a, PAPER))  # a new search
+        found = load_preset(a.preset)
+        start = dataclasses.replace(found, physics=physics_of(a, PAPER))  # a new search
         stages = [float(x) for x in a.stages.split(",")]
     except (PresetError, ValueError) as e:
         ap.error(str(e))
@@ -135,6 +136,9 @@ def main(argv=None) -> int:
         names = {f.name for f in dataclasses.fields(SearchPlan)}
         ap.error(re.sub(r"\b[a-z]+(?:_[a-z0-9]+)+\b|\b[a-z]+\b(?= = )",
                         lambda m: "--" + m.group(0).replace("_", "-") if m.group(0) in names else m.group(0), str(e)))
+    note = search_physics_note(found.physics, start.physics)
+    if note:
+        print(note, file=sys.stderr)
     command = "python tools/staged_search.py " + " ".join(shlex.quote(x) for x in (argv or sys.argv[1:]))
     return run_search(start, a.out, plan, work=a.workdir, command=command)
 

@@ -101,13 +101,17 @@ def test_a_new_search_runs_on_the_papers_physics_unless_told(tmp_path):
     """optimize from a legacy preset writes a preset found on the paper's physics; --contact etc. override."""
     base = [sys.executable, "-m", "app", "optimize", "walk_fwd_mujoco", "--generations", "1", "--popsize", "4",
             "--duration", "0.3", "--workers", "1"]
-    subprocess.run(base + ["--out", str(tmp_path / "a.toml")], capture_output=True, text=True, check=True)
+    ra = subprocess.run(base + ["--out", str(tmp_path / "a.toml")], capture_output=True, text=True, check=True)
     a = load_preset(tmp_path / "a.toml")
     assert a.physics == PAPER
-    subprocess.run(base + ["--out", str(tmp_path / "b.toml"), "--contact", "mujoco", "--activation", "opensim",
-                           "--start", "relaxed"], capture_output=True, text=True, check=True)
+    # the switch is said, with the options that would have kept the preset's physics
+    note = [line for line in ra.stderr.splitlines() if line.startswith("note: the search runs on paper")]
+    assert len(note) == 1 and "contact hunt_crossley (the preset's: mujoco)" in note[0]
+    assert note[0].endswith("give --contact mujoco --activation opensim --start relaxed to search on the preset's")
+    rb = subprocess.run(base + ["--out", str(tmp_path / "b.toml"), "--contact", "mujoco", "--activation", "opensim",
+                                "--start", "relaxed"], capture_output=True, text=True, check=True)
     b = load_preset(tmp_path / "b.toml")
-    assert b.physics == LEGACY
+    assert b.physics == LEGACY and "note: the search runs on" not in rb.stderr
     cmd = b.meta["optimize"]["command"]
     assert "--contact mujoco" in cmd and "--activation opensim" in cmd and "--start relaxed" in cmd
     assert "--contact" not in a.meta["optimize"]["command"]

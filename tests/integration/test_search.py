@@ -147,6 +147,25 @@ def test_command_line_names_the_options(args, says, tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1 and not any(tmp_path.iterdir())
 
 
+def test_the_tool_says_when_a_search_leaves_the_presets_physics(tmp_path):
+    """A new staged search runs on the paper's physics; from hop_bkw (found with implicit limits) it says so on
+    stderr with the option that keeps them, and with that option it says nothing and the result keeps them."""
+    tool = [sys.executable, str(ROOT / "tools" / "staged_search.py"), "hop_bkw"]
+    tiny = ["--stages", "0.2", "--popsize", "4", "--workers", "1", "--sigma", "0.001", "--stage-generations", "1",
+            "--keep-at-limit", "--final-generations", "1", "--speed-fraction", "0.01"]
+    r = subprocess.run([*tool, str(tmp_path / "a.toml"), *tiny, "--workdir", str(tmp_path / "a")],
+                       capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-2000:]
+    note = [line for line in r.stderr.splitlines() if line.startswith("note: the search runs on")]
+    assert len(note) == 1 and "limits explicit (the preset's: implicit)" in note[0]
+    assert note[0].endswith("give --limits implicit to search on the preset's")
+    assert load_preset(tmp_path / "a.toml").physics.limits == "explicit"
+    r = subprocess.run([*tool, str(tmp_path / "b.toml"), *tiny, "--workdir", str(tmp_path / "b"), "--limits", "implicit"],
+                       capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert r.returncode == 0 and "note: the search runs on" not in r.stderr
+    assert load_preset(tmp_path / "b.toml").physics == load_preset("hop_bkw").physics
+
+
 def test_finer_step_scores_the_worse_of_the_two_step_sizes(walk):
     """search.finer_step: the score is the elementwise max of the base score of a run at the search's
     step (the ev it is given) and of a run at half that step, each simulated here on its own."""
