@@ -16,7 +16,7 @@ from reflexcore.preset import PresetError, load_preset, resolve_preset, save_pre
 from reflexcore.simulator import DEFAULT_TIMESTEP
 
 from .outputs import OutputError, check_output
-from .physics_args import add_physics_options, physics_of, search_physics_note
+from .physics_args import SEARCH_DEFAULT, add_physics_options, physics_of, search_physics_note
 from .provenance import command_line, result_preset
 
 PROG = "reflexgait optimize"
@@ -68,7 +68,7 @@ def add_parser(subparsers) -> None:
                         f"is below R (default {d.min_progress:g}; 0 disables)")
     p.add_argument("--window", type=int, default=d.window, metavar="N",
                    help=f"window of the stop rule in generations (default {d.window})")
-    add_physics_options(p, "default: the paper's, hunt_crossley / hyfydy / controller, whatever the preset's")
+    add_physics_options(p, SEARCH_DEFAULT)
     p.add_argument("--log", metavar="FILE",
                    help="CSV log, one row per generation (default: next to --checkpoint, else --out, as .csv)")
     p.set_defaults(func=run)

@@ -18,6 +18,10 @@ def _mix(text: str) -> float:
     return v
 
 
+# the help of a new search's physics options: it runs on the paper's physics unless told (search_physics_note)
+SEARCH_DEFAULT = "default: the paper's: hunt_crossley, hyfydy, controller, explicit, whatever the preset was found on"
+
+
 def add_physics_options(p, default_text: str) -> None:
     """Add --contact, --activation, --start, --limits, --start-mix to the argparse parser p; default_text goes into
     their help."""
@@ -53,4 +57,5 @@ def search_physics_note(found: Physics, used: Physics) -> str | None:
     diff = ", ".join(f"{k} {getattr(used, k)!s} (the preset's: {getattr(found, k)!s})" for k in keys)
     keep = " ".join(f"--{k.replace('_', '-')} {getattr(found, k):g}" if k == MIX else f"--{k} {getattr(found, k)}"
                     for k in keys)
-    return f"note: the search runs on {used.label}, not on the physics the preset was found on: {diff}; give {keep} to search on the preset's"
+    return (f"note: the search runs on {used.label}, not on the physics the preset was found on: {diff}; "
+            f"give {keep} to search on the preset's")

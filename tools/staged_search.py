@@ -12,7 +12,7 @@ import shlex
 import sys
 
 from app.cli import Parser
-from app.physics_args import add_physics_options, physics_of, search_physics_note
+from app.physics_args import SEARCH_DEFAULT, add_physics_options, physics_of, search_physics_note
 from reflexcore.gait import CLASSES
 from reflexcore.physics import KEYS as PHYSICS_KEYS
 from reflexcore.physics import PAPER
@@ -120,7 +120,7 @@ def main(argv=None) -> int:
                     help="the gait class of --class-weight and --class-criterion")
     ap.add_argument("--class-criterion", action="store_true",
                     help="with --stride-criterion: the stage criterion also asks for the gait class --class-target")
-    add_physics_options(ap, "default: the paper's, hunt_crossley / hyfydy / controller, whatever the preset's")
+    add_physics_options(ap, SEARCH_DEFAULT)
     a = ap.parse_args(argv)
     try:
         found = load_preset(a.preset)
