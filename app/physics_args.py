@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from reflexcore.physics import FIELDS, MIX, Physics, PhysicsError
+from reflexcore.physics import FIELDS, KEYS, MIX, Physics, PhysicsError
 from reflexcore.preset import PresetError
 
 
@@ -51,9 +51,9 @@ def physics_of(args, base: Physics) -> Physics:
 def search_physics_note(found: Physics, used: Physics) -> str | None:
     """One line for stderr where a new search runs on other physics than its start preset was found on (a new
     search defaults to the paper's): which fields differ and the options that keep the preset's. None if same."""
-    if found == used:
+    keys = [k for k in KEYS if getattr(found, k) != getattr(used, k)]
+    if not keys:
         return None
-    keys = [k for k in (*FIELDS, MIX) if getattr(found, k) != getattr(used, k)]
     diff = ", ".join(f"{k} {getattr(used, k)!s} (the preset's: {getattr(found, k)!s})" for k in keys)
     keep = " ".join(f"--{k.replace('_', '-')} {getattr(found, k):g}" if k == MIX else f"--{k} {getattr(found, k)}"
                     for k in keys)
