@@ -1,10 +1,11 @@
-"""--contact, --activation, --start, --limits and --start-mix: the physics a command runs on (reflexcore.physics)."""
+"""--contact, --activation, --start, --limits, --start-mix and --pitch-assist: the physics a command runs on
+(reflexcore.physics)."""
 from __future__ import annotations
 
 import argparse
 import dataclasses
 
-from reflexcore.physics import FIELDS, KEYS, MIX, Physics, PhysicsError
+from reflexcore.physics import ASSIST, ASSIST_MAX, FIELDS, KEYS, MIX, NUMERIC, Physics, PhysicsError
 from reflexcore.preset import PresetError
 
 
@@ -18,23 +19,36 @@ def _mix(text: str) -> float:
     return v
 
 
+def _assist(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not 0.0 <= v <= ASSIST_MAX:
+        raise argparse.ArgumentTypeError(f"{text!r} out of range [0, {ASSIST_MAX:g}] N m s/rad")
+    return v
+
+
 # the help of a new search's physics options: it runs on the paper's physics unless told (search_physics_note)
 SEARCH_DEFAULT = "default: the paper's: hunt_crossley, hyfydy, controller, explicit, whatever the preset was found on"
 
 
 def add_physics_options(p, default_text: str) -> None:
-    """Add --contact, --activation, --start, --limits, --start-mix to the argparse parser p; default_text goes into
-    their help."""
+    """Add --contact, --activation, --start, --limits, --start-mix, --pitch-assist to the argparse parser p;
+    default_text goes into their help."""
     for name, choices in FIELDS.items():
         p.add_argument(f"--{name}", choices=choices, default=None, help=f"{name} ({default_text})")
     p.add_argument("--start-mix", type=_mix, default=None, dest=MIX,
                    help="0-1: activations at 0.01 + MIX x (the controller start's - 0.01); implies --start controller")
+    p.add_argument("--pitch-assist", type=_assist, default=None, dest=ASSIST,
+                   help=f"0-{ASSIST_MAX:g} N m s/rad: a damper steadying the trunk's pitch (not the paper's; for "
+                        "continuation searches that lower it to 0)")
 
 
 def physics_of(args, base: Physics) -> Physics:
-    """`base` with the --contact/--activation/--start/--start-mix given on the command line; a start
-    named without --start-mix is that start unblended. PresetError for --start relaxed with --start-mix."""
-    given = {k: getattr(args, k) for k in FIELDS if getattr(args, k, None) is not None}
+    """`base` with the --contact/--activation/--start/--start-mix/--pitch-assist given on the command line; a
+    start named without --start-mix is that start unblended. PresetError for --start relaxed with --start-mix."""
+    given = {k: getattr(args, k) for k in (*FIELDS, ASSIST) if getattr(args, k, None) is not None}
     mix = getattr(args, MIX, None)
     if mix is not None:
         if given.get("start", "controller") != "controller":
@@ -55,7 +69,7 @@ def search_physics_note(found: Physics, used: Physics) -> str | None:
     if not keys:
         return None
     diff = ", ".join(f"{k} {getattr(used, k)!s} (the preset's: {getattr(found, k)!s})" for k in keys)
-    keep = " ".join(f"--{k.replace('_', '-')} {getattr(found, k):g}" if k == MIX else f"--{k} {getattr(found, k)}"
+    keep = " ".join(f"--{k.replace('_', '-')} {getattr(found, k):g}" if k in NUMERIC else f"--{k} {getattr(found, k)}"
                     for k in keys)
     return (f"note: the search runs on {used.label}, not on the physics the preset was found on: {diff}; "
             f"give {keep} to search on the preset's")

@@ -6,6 +6,7 @@ and controller for all of them; Python only loops over time steps.
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 
 import mujoco
@@ -111,13 +112,18 @@ class BatchSimulator:
                  model: mujoco.MjModel | None = None, physics: Physics = LEGACY):
         """model: a variant of load_model() (e.g. without gravity, for tests); default the shipped MJCF.
         physics: contact, activation dynamics and start (reflexcore.physics); Hunt-Crossley turns
-        MuJoCo's collision off (the kernel applies the sphere forces)."""
+        MuJoCo's collision off (the kernel applies the sphere forces); a pitch assist becomes pelvis_tilt's
+        joint damping (on a copy of a model given)."""
         if nsim < 1:
             raise ValueError(f"nsim = {nsim} must be >= 1")
         if not isinstance(physics, Physics):
             raise TypeError("physics must be a reflexcore.physics.Physics")
         self.physics = physics
         self.model = model if model is not None else load_model(timestep)
+        if physics.pitch_assist:  # MuJoCo's Euler step integrates joint damping implicitly: stable at any value
+            if model is not None:
+                self.model = copy.copy(model)
+            self.model.dof_damping[self.model.joint("pelvis_tilt").dofadr[0]] += physics.pitch_assist
         self._modes = np.array([kernel.CONTACT_CODES[physics.contact], activation_code(physics.activation),
                                 kernel.LIMIT_CODES[physics.limits]], np.int64)
         if physics.contact == "hunt_crossley":

@@ -135,3 +135,33 @@ def test_implicit_limits_round_trip_and_presets_without_them_read_as_explicit(tm
     r = subprocess.run(cmd + ["--limits", "implicit", "--contact", "mujoco"], capture_output=True, text=True)
     assert r.returncode == 2 and "physics.limits = 'implicit' needs contact = 'hunt_crossley'" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+def test_a_pitch_assist_round_trips_is_refused_out_of_range_and_is_not_the_papers(tmp_path):
+    """pitch_assist is written only where it is not 0 (every earlier preset reads as unassisted); the label calls
+    it custom; --pitch-assist runs on it, the search note names it, and out of [0, 1000] it is one line, exit 2."""
+    assisted = Physics(limits="implicit", pitch_assist=85.0)
+    p = dataclasses.replace(load_preset("hop_fwd"), physics=assisted)
+    text = dumps_preset(p)
+    assert "pitch_assist = 85" in text and loads_preset(text).physics == assisted
+    assert "pitch_assist" not in dumps_preset(load_preset("hop_fwd")) and load_preset("hop_fwd").physics.pitch_assist == 0
+    assert assisted.label == "custom (hunt_crossley, hyfydy, controller start, implicit limits, pitch assist 85 N m s/rad)"
+    with pytest.raises(PresetError, match=r"physics.pitch_assist = -1 out of range \[0, 1000\] N m s/rad"):
+        loads_preset(preset_text('[physics]\npitch_assist = -1\n'))
+    cmd = [sys.executable, "-m", "app", "simulate", "hop_fwd", "--duration", "1.0", "--json"]
+    a = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout)
+    b = json.loads(subprocess.run(cmd + ["--pitch-assist", "100"], capture_output=True, text=True, check=True).stdout)
+    assert "pitch_assist" not in a["physics"] and b["physics"]["pitch_assist"] == 100.0
+    assert a["distance"] != b["distance"]
+    for bad in ("-3", "1e4", "nan"):
+        r = subprocess.run(cmd + ["--pitch-assist", bad], capture_output=True, text=True)
+        assert r.returncode == 2 and f"--pitch-assist: '{bad}' out of range [0, 1000] N m s/rad" in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    f = tmp_path / "assisted.toml"
+    f.write_text(text)
+    r = subprocess.run([sys.executable, "-m", "app", "optimize", str(f), "--generations", "1", "--popsize", "4",
+                        "--duration", "0.3", "--workers", "1", "--limits", "implicit", "--out", str(tmp_path / "o.toml")],
+                       capture_output=True, text=True, check=True)
+    note = [line for line in r.stderr.splitlines() if line.startswith("note: the search runs on")]
+    assert len(note) == 1 and note[0].endswith("give --pitch-assist 85 to search on the preset's"), r.stderr
+    assert load_preset(tmp_path / "o.toml").physics == Physics(limits="implicit")

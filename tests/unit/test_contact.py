@@ -6,6 +6,7 @@ impact solution, the friction law integrated by scipy, and momentum conservation
 """
 from __future__ import annotations
 
+import dataclasses
 import re
 
 import mujoco
@@ -14,7 +15,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from reflexcore import contact
+from reflexcore import contact, kernel
 from reflexcore.model import contact_params, load_model, sphere_chains, sphere_geoms
 from reflexcore.names import COORDS
 from reflexcore.paths import model_path
@@ -224,3 +225,39 @@ def test_the_kernel_reads_the_factor_of_the_current_pose():
     mujoco.mj_forward(sim.model, d)
     assert np.allclose(sim.qLD[0], d.qLD, rtol=1e-12, atol=1e-12)
     assert np.allclose(sim.qLDiagInv[0], d.qLDiagInv, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("assist", [0.0, 150.0])
+def test_the_pitch_assist_is_the_only_external_torque_in_flight(assist):
+    """In flight without gravity, muscles and limits are internal: the whole-body angular momentum about the COM
+    changes only by the assist's torque, -B x pelvis tilt rate, so H(t) - H(0) = -B (tilt(t) - tilt(0))."""
+    p = load_preset("hop_fwd")
+    m = load_model()
+    m.opt.gravity[:] = 0
+    sim = BatchSimulator(1, nthread=1, model=m, physics=dataclasses.replace(PAPER, pitch_assist=assist))
+    assert m.dof_damping.max() == 0  # the caller's model is left as it was
+    coords, vel = p.qpos_si().copy(), p.qvel_si().copy()
+    coords[COORDS.index("pelvis_ty")] = 1.3
+    vel[COORDS.index("pelvis_tilt")] = 3.0  # rad/s
+    sim.reset(p.params, coords, vel, t_end=0.6, record_dt=None)
+    d = mujoco.MjData(sim.model)
+    joint = sim.model.joint("pelvis_tilt")
+    tilt, root = joint.qposadr[0], joint.bodyid[0]
+
+    def momentum():
+        d.qpos[:], d.qvel[:] = sim.qpos[0], sim.qvel[0]
+        mujoco.mj_forward(sim.model, d)
+        mujoco.mj_subtreeVel(sim.model, d)
+        return d.subtree_angmom[root] @ d.xaxis[joint.id], d.qpos[tilt]  # about the tilt axis, N m s
+
+    h0, q0 = momentum()
+    swings = []
+    for _ in range(5):
+        sim.step(100)
+        h, q = momentum()
+        swings.append(abs(h - h0))
+        expected = -assist * (q - q0)
+        assert abs(h - h0 - expected) < 0.01 * max(abs(h0), 1.0), (h - h0, expected)
+    assert sim.status[0] == kernel.RUNNING and np.all(sim.cforce == 0) and np.abs(sim.act).max() > 0.05
+    if assist:
+        assert max(swings) > 0.2 * abs(h0)  # the assist took a fifth of the momentum or more: the check has teeth
