@@ -1,13 +1,14 @@
 """Carry a gait found with a pitch assist onto the unassisted model, lowering the assist rung by rung.
 
 Usage: python tools/assist_chain.py PRESET WORKDIR [--factor F] [--try-seconds T] [--tries K] [--seed S]
-       [--sigma S] [--popsize N] [--duration T] [--floor B]
+       [--sigma S] [--popsize N] [--duration T] [--floor B] [--adapt]
        python tools/assist_chain.py --replay FILE WORKDIR [--start PRESET]
 PRESET lasts --duration s at its physics' pitch_assist B (reflexcore.physics; found e.g. by `reflexgait
 optimize ... --pitch-assist B`). Each rung lowers B to B x F (to 0 below --floor): the gait is kept if it
 already lasts there, else `reflexgait optimize` (the preset's objective, one worker) runs from it at the new B
 for T s, up to K tries, each from the last try's best; the rung passes when the best lasts the whole run. A
-rung that fails all its tries is cut by half as much next time ((1 + F) / 2). State: WORKDIR/chain.json
+rung that fails all its tries is cut by half as much next time ((1 + F) / 2); with --adapt a rung passed
+without a try or in its first one makes the next cut twice as deep (F x F, at most down to x 0.5). State: WORKDIR/chain.json
 (atomic; every try of the lineage with its seed, B and generations); the same command continues after a
 stop, redoing at most the try it was in. At B = 0 WORKDIR/final.toml is the gait on the unassisted physics,
 its meta.assist_chain the lineage. --replay reruns FILE's lineage from its start with each try's recorded
@@ -113,6 +114,7 @@ def main(argv=None) -> int:
     ap.add_argument("--popsize", type=int, default=16)
     ap.add_argument("--duration", type=float, default=30.0, help="s: a rung passes when the gait lasts this long")
     ap.add_argument("--floor", type=float, default=1.0, help="N m s/rad: below this the next rung is 0")
+    ap.add_argument("--adapt", action="store_true", help="deepen the cut after a rung passed at the first try")
     a = ap.parse_args(argv)
     if a.replay:
         return replay(a)
@@ -133,7 +135,7 @@ def main(argv=None) -> int:
         return _fail(f"{work} holds files but no chain.json: use a new or empty folder")
     work.mkdir(parents=True, exist_ok=True)
     settings = {k: getattr(a, k) for k in ("factor", "try_seconds", "tries", "seed", "sigma", "popsize", "duration",
-                                           "floor")}
+                                           "floor", "adapt")}
     if state_file.exists():
         try:
             st = json.loads(state_file.read_text())
@@ -178,9 +180,11 @@ def main(argv=None) -> int:
                 print(f"  try {k + 1}: seed {step['seed']}, {step['generations']} generations "
                       f"({time.perf_counter() - t0:.0f} s): lasts {t:.2f} s", flush=True)
             if ok:
-                if len(st["steps"]) > lineage:
+                tries = len(st["steps"]) - lineage
+                if tries:
                     st["current"] = str(out_prev.resolve())
-                st["assist"], st["cut"] = b, a.factor
+                deeper = a.adapt and tries <= 1
+                st["assist"], st["cut"] = b, max(0.5, st["cut"] ** 2) if deeper else a.factor
             else:
                 del st["steps"][lineage:]  # the failed tries are not the lineage
                 st["cut"] = (1 + st["cut"]) / 2

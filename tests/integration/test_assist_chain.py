@@ -60,3 +60,14 @@ def test_a_replay_reproduces_the_lineage_bit_for_bit(tmp_path):
     assert r2.returncode == 0 and "the replay gives the file's parameters" in r2.stdout, r2.stderr
     r3 = subprocess.run(TOOL + ["--replay", str(right), str(tmp_path / "r2")], capture_output=True, text=True)
     assert r3.returncode == 2 and "is not empty" in r3.stderr
+
+
+def test_adapt_deepens_the_cut_after_each_rung_passed_at_once(tmp_path):
+    """--adapt: rungs passed without a try square the cut (0.9, 0.81, 0.6561, then at most x 0.5), so
+    8 N m s/rad reaches 0 in five rungs instead of twenty."""
+    start = assisted("walk_fwd", 8.0, tmp_path / "a.toml")
+    r = subprocess.run(TOOL + [str(start), str(tmp_path / "w"), "--factor", "0.9", "--duration", "1", "--adapt"],
+                       capture_output=True, text=True, check=True)
+    rungs = [line.split(":")[0] for line in r.stdout.splitlines() if line.startswith("assist ") and "->" in line]
+    assert rungs == ["assist 8 -> 7.2", "assist 7.2 -> 5.832", "assist 5.832 -> 3.82638", "assist 3.82638 -> 1.91319",
+                     "assist 1.91319 -> 0"]
