@@ -499,6 +499,27 @@ def test_the_hop_fwd_leads_ride_unstable_cycles(path):
     assert np.all(tw.survival < r.t_sim), tw.survival
 
 
+def test_a_forward_hop_with_a_pitch_assist_is_a_limit_cycle_that_needs_the_assist():
+    """docs/search-files/hop_fwd_assist27.toml (docs/results.md, 'Hop Fwd with a pitch assist'): Hop Fwd's objective
+    from the standing start with a damper of 27.2 N m s/rad on the trunk's pitch (not the paper's physics; found at
+    100 and lowered rung by rung, tools/assist_chain.py). With it the model hops forward 30 s with both feet in phase
+    (measured 0.56 m/s, 48 % flight) and its twins along three probes grow slower per hop than the 30 s bound (measured
+    0.23, 0.11, 0.07 against 0.47): a limit cycle, as no unassisted forward hop is. Without the assist the same
+    parameters fall within 2 s (measured 1.0-1.35 s for every rung of the chain): the hop still leans on it."""
+    import dataclasses
+    from reflexcore import stability
+    from reflexcore.physics import PAPER
+    p = load_preset(ROOT / "docs" / "search-files" / "hop_fwd_assist27.toml")
+    assert p.physics == dataclasses.replace(PAPER, limits="implicit", pitch_assist=27.2491)
+    assert p.objective == TABLE3["hop_fwd"]
+    s = summarize(simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=p.physics), p.objective)
+    assert not s["fell"] and s["gait"] == "hop" and s["velocity"] > 0.3, s
+    tw = stability.preset_twins(p, 30.0, probes=3)
+    assert np.all(tw.growth < stability.growth_bound(30.0, s["stride_duration"])), tw.growth
+    bare = dataclasses.replace(p.physics, pitch_assist=0.0)
+    assert simulate(p.params, p.qpos_si(), p.qvel_si(), 30.0, physics=bare, record_dt=None).t_sim < 2.0
+
+
 def test_hop_bkw_hops_backwards_at_three_steps_with_its_limits_solved_with_the_contact():
     """hop_bkw (README, 'Gait presets'): the fine-step hop searched again at 1 ms on the paper's whole physics with the
     joint limits solved with the contact (Physics.limits = 'implicit'), then climbed for survival. It hops backwards
