@@ -4,8 +4,9 @@ The paper's engine (Hyfydy) uses Hunt-Crossley spheres with OpenSim's friction, 
 dynamics and SCONE's start (activations from the controller's first output). How the joint-limit
 springs are integrated (`limits`) changes no equation, only the 1 ms step's error (docs/physics.md,
 "Numerics"). `pitch_assist`, a damper between the world and the trunk, is not the paper's: a search can
-lower it rung by rung to carry a gait found with it onto the unassisted model (docs/search-log.md). The presets found before that physics existed ran on MuJoCo's soft contact, OpenSim's
-activation dynamics and a relaxed start; a preset names the physics it was found on, so each keeps
+lower it rung by rung to carry a gait found with it onto the unassisted model (docs/physics.md). The
+presets found before that physics existed ran on MuJoCo's soft contact, OpenSim's activation dynamics
+and a relaxed start; a preset names the physics it was found on, so each keeps
 playing on its own.
 """
 from __future__ import annotations
