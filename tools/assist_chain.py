@@ -79,10 +79,11 @@ def replay(a) -> int:
         chain = target.meta.get("assist_chain")
         if not isinstance(chain, dict) or not isinstance(chain.get("steps"), list) or not chain["steps"]:
             return _fail(f"{a.preset} has no meta.assist_chain.steps to replay")
-        steps = [{k: s[k] for k in STEP_KEYS} for s in chain["steps"]]
+        kinds = {"pitch_assist": float, "seed": int, "sigma": float, "popsize": int, "duration": float, "generations": int}
+        steps = [{k: kinds[k](s[k]) for k in STEP_KEYS} for s in chain["steps"]]
         start = load_preset(a.start or chain.get("start", ""))
-    except (PresetError, OSError, KeyError, TypeError) as e:
-        return _fail(str(e))
+    except (PresetError, OSError, KeyError, TypeError, ValueError) as e:
+        return _fail(f"{a.preset}: meta.assist_chain unreadable ({e})" if not isinstance(e, PresetError) else str(e))
     work = Path(a.workdir)
     if work.exists() and any(work.iterdir()):
         return _fail(f"{work} is not empty: a replay writes into a new or empty folder")
@@ -90,7 +91,10 @@ def replay(a) -> int:
     src, physics = Path(a.start or chain["start"]), physics_options(start)
     for i, step in enumerate(steps):
         out = work / f"replay{i:02d}.toml"
-        p = optimize(src, out, step, None, physics)
+        try:
+            p = optimize(src, out, step, None, physics)
+        except (RuntimeError, PresetError, OSError) as e:
+            return _fail(str(e))
         print(f"step {i + 1}/{len(steps)}: assist {step['pitch_assist']:g}, seed {step['seed']}, "
               f"{step['generations']} generations", flush=True)
         src = out
