@@ -9,24 +9,17 @@ from reflexcore.physics import ASSIST, ASSIST_MAX, FIELDS, KEYS, MIX, NUMERIC, P
 from reflexcore.preset import PresetError
 
 
-def _mix(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        v = float("nan")
-    if not 0.0 <= v <= 1.0:
-        raise argparse.ArgumentTypeError(f"{text!r} out of range [0, 1]")
-    return v
-
-
-def _assist(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        v = float("nan")
-    if not 0.0 <= v <= ASSIST_MAX:
-        raise argparse.ArgumentTypeError(f"{text!r} out of range [0, {ASSIST_MAX:g}] N m s/rad")
-    return v
+def _in_range(hi: float, unit: str = ""):
+    """An argparse type: a number in [0, hi]; anything else is refused naming the range (and unit)."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = float("nan")
+        if not 0.0 <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{text!r} out of range [0, {hi:g}]" + (f" {unit}" if unit else ""))
+        return v
+    return parse
 
 
 # the help of a new search's physics options: it runs on the paper's physics unless told (search_physics_note)
@@ -38,9 +31,9 @@ def add_physics_options(p, default_text: str) -> None:
     default_text goes into their help."""
     for name, choices in FIELDS.items():
         p.add_argument(f"--{name}", choices=choices, default=None, help=f"{name} ({default_text})")
-    p.add_argument("--start-mix", type=_mix, default=None, dest=MIX,
+    p.add_argument("--start-mix", type=_in_range(1.0), default=None, dest=MIX,
                    help="0-1: activations at 0.01 + MIX x (the controller start's - 0.01); implies --start controller")
-    p.add_argument("--pitch-assist", type=_assist, default=None, dest=ASSIST,
+    p.add_argument("--pitch-assist", type=_in_range(ASSIST_MAX, "N m s/rad"), default=None, dest=ASSIST,
                    help=f"0-{ASSIST_MAX:g} N m s/rad: a damper steadying the trunk's pitch (not the paper's; for "
                         "continuation searches that lower it to 0)")
 
@@ -62,6 +55,15 @@ def physics_of(args, base: Physics) -> Physics:
         raise PresetError(str(e)) from None
 
 
+def physics_options(physics: Physics, keys) -> list[str]:
+    """The command-line options that give `physics`'s fields `keys` (the inverse of physics_of)."""
+    out = []
+    for k in keys:
+        v = getattr(physics, k)
+        out += [f"--{k.replace('_', '-')}", f"{v:g}" if k in NUMERIC else str(v)]
+    return out
+
+
 def search_physics_note(found: Physics, used: Physics) -> str | None:
     """One line for stderr where a new search runs on other physics than its start preset was found on (a new
     search defaults to the paper's): which fields differ and the options that keep the preset's. None if same."""
@@ -69,7 +71,6 @@ def search_physics_note(found: Physics, used: Physics) -> str | None:
     if not keys:
         return None
     diff = ", ".join(f"{k} {getattr(used, k)!s} (the preset's: {getattr(found, k)!s})" for k in keys)
-    keep = " ".join(f"--{k.replace('_', '-')} {getattr(found, k):g}" if k in NUMERIC else f"--{k} {getattr(found, k)}"
-                    for k in keys)
+    keep = " ".join(physics_options(found, keys))
     return (f"note: the search runs on {used.label}, not on the physics the preset was found on: {diff}; "
             f"give {keep} to search on the preset's")

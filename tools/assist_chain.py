@@ -29,8 +29,9 @@ import mujoco
 import numpy as np
 
 from app.cli import Parser
+from app.physics_args import physics_options
 from reflexcore.atomic import atomic_write
-from reflexcore.physics import ASSIST_MAX, MIX
+from reflexcore.physics import ASSIST_MAX, FIELDS, MIX
 from reflexcore.preset import Preset, PresetError, keep_earlier, load_preset, save_preset
 from reflexcore.simulator import simulate
 
@@ -50,11 +51,10 @@ def lasts(p: Preset, assist: float, duration: float) -> tuple[bool, float]:
     return r.status == "done", r.t_sim
 
 
-def physics_options(p: Preset) -> list[str]:
-    """The optimize options that keep p's physics (a new search defaults to the paper's)."""
-    ph = p.physics
-    opts = ["--contact", ph.contact, "--activation", ph.activation, "--start", ph.start, "--limits", ph.limits]
-    return opts + ([f"--{MIX.replace('_', '-')}", f"{ph.start_mix:g}"] if ph.start_mix != 1.0 else [])
+def keep_physics(p: Preset) -> list[str]:
+    """The optimize options that keep p's physics but its assist, which each try sets (a new search defaults to the
+    paper's); start_mix only where it is not 1, as --start-mix implies the controller start."""
+    return physics_options(p.physics, [*FIELDS, *([MIX] if p.physics.start_mix != 1.0 else [])])
 
 
 def optimize(src: Path, out: Path, step: dict, wall: float | None, physics: list[str]) -> Preset:
@@ -88,7 +88,7 @@ def replay(a) -> int:
     if work.exists() and any(work.iterdir()):
         return _fail(f"{work} is not empty: a replay writes into a new or empty folder")
     work.mkdir(parents=True, exist_ok=True)
-    src, physics = Path(a.start or chain["start"]), physics_options(start)
+    src, physics = Path(a.start or chain["start"]), keep_physics(start)
     for i, step in enumerate(steps):
         out = work / f"replay{i:02d}.toml"
         try:
@@ -152,7 +152,7 @@ def main(argv=None) -> int:
         st = {"format": FORMAT, "settings": settings, "start": start.params.tolist(), "mujoco": mujoco.__version__,
               "assist": start.physics.pitch_assist, "current": str(Path(a.preset).resolve()), "steps": [],
               "cut": a.factor, "next_seed": a.seed}
-    physics = physics_options(start)
+    physics = keep_physics(start)
 
     def save():
         atomic_write(state_file, json.dumps(st, indent=1))
